@@ -213,7 +213,7 @@ impl Mesh {
         let subscriber = self
             .pubsub(topic)?
             .subscriber_builder()
-            .buffer_size(qos::SUBSCRIBER_BUFFER)
+            .buffer_size(topic.buffer)
             .create()
             .map_err(iox(format!("subscriber {}", topic.name)))?;
         let listener = self
@@ -241,7 +241,7 @@ pub fn pubsub_service<T: Debug + ZeroCopySend + 'static>(
     node.service_builder(&service_name(topic.name)?)
         .publish_subscribe::<T>()
         .history_size(qos::HISTORY)
-        .subscriber_max_buffer_size(qos::SUBSCRIBER_BUFFER)
+        .subscriber_max_buffer_size(topic.buffer)
         .enable_safe_overflow(true)
         .max_publishers(qos::MAX_PUBLISHERS)
         .max_subscribers(qos::MAX_SUBSCRIBERS)
@@ -353,6 +353,19 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
             last = Some(*s);
         }
         Ok(last)
+    }
+
+    /// Every sample since the last call, oldest first (up to the topic's buffer).
+    pub fn drain(&self) -> Result<Vec<T>, IpcError> {
+        let mut out = Vec::new();
+        while let Some(s) = self
+            .subscriber
+            .receive()
+            .map_err(iox(format!("receive {}", self.name)))?
+        {
+            out.push(*s);
+        }
+        Ok(out)
     }
 
     /// Consume pending wake-ups (call from the WaitSet callback, or it spins).

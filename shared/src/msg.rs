@@ -100,6 +100,8 @@ pub mod plc_status {
     pub const ESTOP: u16 = 1 << 2;
     pub const WATCHDOG_TRIPPED: u16 = 1 << 3;
     pub const DRIVE_READY: u16 = 1 << 4;
+    /// The fork's load sensor (a pressure switch on the lift cylinder) sees a load.
+    pub const LOAD: u16 = 1 << 5;
 }
 
 /// resource/vehicle: what the PLC measured, read by the bridge.
@@ -134,6 +136,8 @@ pub struct VehicleState {
     pub command_stamp_ns: u64,
     pub command_source_stamp_ns: u64,
     pub command_written_ns: u64,
+    /// The fork carries a load (PLC status bit 5).
+    pub loaded: bool,
 }
 
 /// Who produced a motor command.
@@ -207,6 +211,12 @@ pub struct SimTruth {
     pub pallet_y_m: f64,
     pub pallet_theta_rad: f64,
     pub pallet_z_m: f64,
+    /// The pallet rides on the fork.
+    pub pallet_carried: bool,
+    /// The tines are in the pallet's pockets, within tolerance.
+    pub pallet_engaged: bool,
+    /// Tines that struck a pallet outside its pockets (counted in `collisions` too).
+    pub pallet_strikes: u32,
 }
 
 /// Camera image size of sim/frame (the paper's webcam: 640 x 480 grey).
@@ -399,6 +409,8 @@ pub enum ActionMode {
     Configuration = 1,
     Path = 2,
     Avoid = 3,
+    /// Stand still and move the fork to `fork_m`.
+    Fork = 4,
 }
 
 impl ActionMode {
@@ -407,6 +419,7 @@ impl ActionMode {
             1 => Self::Configuration,
             2 => Self::Path,
             3 => Self::Avoid,
+            4 => Self::Fork,
             _ => Self::Idle,
         }
     }
@@ -441,7 +454,9 @@ pub struct ActionCommand {
     /// Path tracking's polyline (the first via_count entries).
     pub via_x_m: [f64; MAX_VIA_POINTS],
     pub via_y_m: [f64; MAX_VIA_POINTS],
+    /// Speed limit of this action (0: the vehicle's limit).
     pub v_max_mps: f64,
+    /// Fork set-point during the action (NaN: hold the fork where it is).
     pub fork_m: f64,
     /// CLOCK_MONOTONIC after which the action is abandoned (0: none).
     pub deadline_ns: u64,
@@ -462,7 +477,7 @@ impl Default for ActionCommand {
             via_x_m: [0.0; MAX_VIA_POINTS],
             via_y_m: [0.0; MAX_VIA_POINTS],
             v_max_mps: 0.0,
-            fork_m: 0.0,
+            fork_m: f64::NAN,
             deadline_ns: 0,
         }
     }
@@ -494,4 +509,392 @@ pub struct ActionStatus {
     pub v_value: f64,
     /// To the goal or the next via point.
     pub distance_m: f64,
+}
+
+/// A fixed-size name (station, pallet, process) in a message.
+pub type Name = [u8; 24];
+
+/// `s` as a [`Name`] (cut at 24 bytes).
+pub fn name(s: &str) -> Name {
+    let mut n = [0; 24];
+    let k = s.len().min(n.len());
+    n[..k].copy_from_slice(&s.as_bytes()[..k]);
+    n
+}
+
+/// The text of a [`Name`] or of a reason buffer.
+pub fn text(b: &[u8]) -> &str {
+    let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+    std::str::from_utf8(&b[..end]).unwrap_or("?")
+}
+
+/// Copy `s` into a reason buffer (cut to fit).
+pub fn set_text(b: &mut [u8], s: &str) {
+    b.fill(0);
+    let mut k = s.len().min(b.len());
+    while !s.is_char_boundary(k) {
+        k -= 1;
+    }
+    b[..k].copy_from_slice(&s.as_bytes()[..k]);
+}
+
+/// deliberative/task: a task asked of the deliberative layer (`forkmesh task`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("forkmesh::TaskRequest")]
+#[repr(C)]
+pub struct TaskRequest {
+    pub stamp_ns: u64,
+    /// A new seq is a new request; the plan that answers carries it.
+    pub seq: u64,
+    /// Cancel the running task instead.
+    pub cancel: bool,
+    pub pallet: Name,
+    pub from: Name,
+    pub to: Name,
+}
+
+pub const MAX_STEPS: usize = 12;
+/// A via point that is not a node of the map's graph (the start, an approach pose).
+pub const NOT_A_NODE: u16 = u16::MAX;
+
+/// The paper's series of actions for one pallet move.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum StepKind {
+    None = 0,
+    /// Travel through via points (path tracking / collision avoidance, Figure 7)
+    /// and end in the goal configuration with configuration control.
+    Travel = 1,
+    /// Engage the pallet: configuration control to the pose the camera measures.
+    Engage = 2,
+    /// Raise the fork to take the load.
+    Lift = 3,
+    /// Back out to the goal configuration.
+    Retreat = 4,
+    /// Drive the load into the drop configuration.
+    Place = 5,
+    /// Lower the fork to set the load down.
+    Lower = 6,
+}
+
+impl StepKind {
+    pub fn from_u8(v: u8) -> Self {
+        match v {
+            1 => Self::Travel,
+            2 => Self::Engage,
+            3 => Self::Lift,
+            4 => Self::Retreat,
+            5 => Self::Place,
+            6 => Self::Lower,
+            _ => Self::None,
+        }
+    }
+
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Travel => "travel",
+            Self::Engage => "engage",
+            Self::Lift => "lift",
+            Self::Retreat => "retreat",
+            Self::Place => "place",
+            Self::Lower => "lower",
+        }
+    }
+}
+
+/// One step of a plan.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("forkmesh::PlanStep")]
+#[repr(C)]
+pub struct PlanStep {
+    /// [`StepKind`] as u8.
+    pub kind: u8,
+    /// See [`direction`].
+    pub direction: u8,
+    pub via_count: u16,
+    /// Graph node of each via point ([`NOT_A_NODE`] for others).
+    pub via_node: [u16; MAX_VIA_POINTS],
+    pub via_x_m: [f64; MAX_VIA_POINTS],
+    pub via_y_m: [f64; MAX_VIA_POINTS],
+    /// The goal configuration at the end of the step.
+    pub goal_x_m: f64,
+    pub goal_y_m: f64,
+    pub goal_theta_rad: f64,
+    /// Fork set-point during the step (NaN: hold).
+    pub fork_m: f64,
+    /// The pallet's tag (engage).
+    pub tag_id: u32,
+    /// Whether the fork should carry the load at the end of the step.
+    pub loaded_after: bool,
+    /// Planned length of the motion, m (0 for fork steps).
+    pub length_m: f64,
+}
+
+impl Default for PlanStep {
+    fn default() -> Self {
+        Self {
+            kind: StepKind::None as u8,
+            direction: direction::AUTO,
+            via_count: 0,
+            via_node: [NOT_A_NODE; MAX_VIA_POINTS],
+            via_x_m: [0.0; MAX_VIA_POINTS],
+            via_y_m: [0.0; MAX_VIA_POINTS],
+            goal_x_m: 0.0,
+            goal_y_m: 0.0,
+            goal_theta_rad: 0.0,
+            fork_m: f64::NAN,
+            tag_id: 0,
+            loaded_after: false,
+            length_m: 0.0,
+        }
+    }
+}
+
+/// What a plan is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum PlanStatus {
+    /// No task yet.
+    Idle = 0,
+    /// Run it.
+    Active = 1,
+    /// The task asked for cannot be done (see `reason`).
+    Rejected = 2,
+    /// The task was cancelled: stop where you are.
+    Cancelled = 3,
+    /// Every task is done.
+    Done = 4,
+    /// The task failed while running (no route left, engagement failed).
+    Failed = 5,
+}
+
+impl PlanStatus {
+    pub fn from_u8(v: u8) -> Self {
+        match v {
+            1 => Self::Active,
+            2 => Self::Rejected,
+            3 => Self::Cancelled,
+            4 => Self::Done,
+            5 => Self::Failed,
+            _ => Self::Idle,
+        }
+    }
+}
+
+/// deliberative/plan: the plan of the current task.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("forkmesh::Plan")]
+#[repr(C)]
+pub struct Plan {
+    pub stamp_ns: u64,
+    pub seq: u64,
+    /// Numbered from 1 per task.
+    pub task_id: u32,
+    /// A new revision replaces the running plan at once.
+    pub revision: u32,
+    /// [`PlanStatus`] as u8.
+    pub status: u8,
+    pub step_count: u8,
+    /// The step to run first: 0 for a new task, the replanned step after a
+    /// timeout.
+    pub resume_step: u8,
+    /// The [`TaskRequest::seq`] this plan answers (0: from the mission file).
+    pub request_seq: u64,
+    pub tasks_total: u32,
+    pub tasks_done: u32,
+    pub replans: u32,
+    pub pallet: Name,
+    pub from: Name,
+    pub to: Name,
+    pub steps: [PlanStep; MAX_STEPS],
+    /// Planned motion (sum of the steps) and the lower bound of the task's
+    /// time: length / v_max plus the fork's travel / its speed.
+    pub path_length_m: f64,
+    pub lower_bound_s: f64,
+    pub reason: [u8; 96],
+}
+
+impl Default for Plan {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            seq: 0,
+            task_id: 0,
+            revision: 0,
+            status: PlanStatus::Idle as u8,
+            step_count: 0,
+            resume_step: 0,
+            request_seq: 0,
+            tasks_total: 0,
+            tasks_done: 0,
+            replans: 0,
+            pallet: [0; 24],
+            from: [0; 24],
+            to: [0; 24],
+            steps: [PlanStep::default(); MAX_STEPS],
+            path_length_m: 0.0,
+            lower_bound_s: 0.0,
+            reason: [0; 96],
+        }
+    }
+}
+
+impl Plan {
+    pub fn steps(&self) -> &[PlanStep] {
+        &self.steps[..usize::from(self.step_count).min(MAX_STEPS)]
+    }
+}
+
+/// The sequencer's states: Figure 7's four, the pick-and-place steps and the
+/// states around them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum SeqState {
+    Planning = 0,
+    PathTracking = 1,
+    CollisionAvoidance = 2,
+    ConfigurationControl = 3,
+    /// No plan to run.
+    Idle = 4,
+    /// Waiting at the approach pose for the camera's estimate.
+    Measuring = 5,
+    ForkUp = 6,
+    ForkDown = 7,
+    Engaging = 8,
+    Retreating = 9,
+    Placing = 10,
+    /// Bumper, e-stop or PLC trip: held until an operator's reset.
+    Fault = 11,
+    /// Held by the operator or the supervisor's safe stop.
+    Paused = 12,
+    /// Every task done.
+    Done = 13,
+    /// The task cannot go on (see the reason).
+    Failed = 14,
+}
+
+impl SeqState {
+    pub fn from_u8(v: u8) -> Self {
+        use SeqState::*;
+        [
+            Planning,
+            PathTracking,
+            CollisionAvoidance,
+            ConfigurationControl,
+            Idle,
+            Measuring,
+            ForkUp,
+            ForkDown,
+            Engaging,
+            Retreating,
+            Placing,
+            Fault,
+            Paused,
+            Done,
+            Failed,
+        ]
+        .get(usize::from(v))
+        .copied()
+        .unwrap_or(Idle)
+    }
+
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Planning => "planning",
+            Self::PathTracking => "path-tracking",
+            Self::CollisionAvoidance => "collision-avoidance",
+            Self::ConfigurationControl => "configuration-control",
+            Self::Idle => "idle",
+            Self::Measuring => "measuring",
+            Self::ForkUp => "fork-up",
+            Self::ForkDown => "fork-down",
+            Self::Engaging => "engaging",
+            Self::Retreating => "retreating",
+            Self::Placing => "placing",
+            Self::Fault => "fault",
+            Self::Paused => "paused",
+            Self::Done => "done",
+            Self::Failed => "failed",
+        }
+    }
+}
+
+/// sequencer/state: published on every transition (with its cause) and
+/// periodically.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("forkmesh::SequencerState")]
+#[repr(C)]
+pub struct SequencerState {
+    pub stamp_ns: u64,
+    pub seq: u64,
+    /// Transitions so far; a sample with a new count is a transition.
+    pub transitions: u64,
+    /// [`SeqState`] as u8, and the one before the last transition.
+    pub state: u8,
+    pub previous: u8,
+    /// The events of the last step (Figure 7).
+    pub fvp: bool,
+    pub vp: bool,
+    pub to: bool,
+    pub ob: bool,
+    pub task_id: u32,
+    pub plan_revision: u32,
+    pub step_index: u8,
+    /// [`StepKind`] as u8.
+    pub step_kind: u8,
+    pub via_index: u16,
+    /// Asks the deliberative layer for a new plan: a new count is a request.
+    pub replan_requests: u32,
+    /// The edge that failed (graph nodes), for the replan.
+    pub failed_from: u16,
+    pub failed_to: u16,
+    pub tasks_completed: u32,
+    pub engage_attempts: u32,
+    pub missed_engagements: u32,
+    /// Distance left in the current step (m).
+    pub distance_left_m: f64,
+    pub reason: [u8; 96],
+}
+
+impl Default for SequencerState {
+    fn default() -> Self {
+        Self {
+            stamp_ns: 0,
+            seq: 0,
+            transitions: 0,
+            state: SeqState::Idle as u8,
+            previous: SeqState::Idle as u8,
+            fvp: false,
+            vp: false,
+            to: false,
+            ob: false,
+            task_id: 0,
+            plan_revision: 0,
+            step_index: 0,
+            step_kind: 0,
+            via_index: 0,
+            replan_requests: 0,
+            failed_from: NOT_A_NODE,
+            failed_to: NOT_A_NODE,
+            tasks_completed: 0,
+            engage_attempts: 0,
+            missed_engagements: 0,
+            distance_left_m: 0.0,
+            reason: [0; 96],
+        }
+    }
+}
+
+/// sequencer/operator: the operator's buttons (`forkmesh reset|pause|resume`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("forkmesh::OperatorCommand")]
+#[repr(C)]
+pub struct OperatorCommand {
+    pub stamp_ns: u64,
+    /// A new seq is a new press.
+    pub seq: u64,
+    pub reset: bool,
+    pub pause: bool,
+    pub resume: bool,
 }

@@ -7,13 +7,21 @@ use std::marker::PhantomData;
 /// A publish-subscribe topic with a same-named event service.
 pub struct Topic<T> {
     pub name: &'static str,
+    /// Samples a subscriber keeps: 1 for "the latest value", more for a topic
+    /// whose every sample counts (transitions).
+    pub buffer: usize,
     _payload: PhantomData<fn() -> T>,
 }
 
 impl<T> Topic<T> {
     pub const fn new(name: &'static str) -> Self {
+        Self::with_buffer(name, qos::SUBSCRIBER_BUFFER)
+    }
+
+    pub const fn with_buffer(name: &'static str, buffer: usize) -> Self {
         Self {
             name,
+            buffer,
             _payload: PhantomData,
         }
     }
@@ -35,6 +43,11 @@ pub const ACTION_STATUS: Topic<ActionStatus> = Topic::new("forkmesh/action/statu
 pub const PALLET: Topic<Pallet> = Topic::new("forkmesh/resource/pallet");
 pub const SIM_TRUTH: Topic<SimTruth> = Topic::new("forkmesh/sim/truth");
 pub const SIM_FRAME: Topic<Frame> = Topic::new("forkmesh/sim/frame");
+pub const TASK_REQUEST: Topic<TaskRequest> = Topic::new("forkmesh/deliberative/task");
+pub const PLAN: Topic<Plan> = Topic::new("forkmesh/deliberative/plan");
+pub const SEQUENCER_STATE: Topic<SequencerState> =
+    Topic::with_buffer("forkmesh/sequencer/state", 64);
+pub const OPERATOR: Topic<OperatorCommand> = Topic::new("forkmesh/sequencer/operator");
 pub const SUPERVISOR_STATUS: Topic<SupervisorStatus> = Topic::new("forkmesh/supervisor/status");
 
 /// QoS shared by every topic: "latest value of a sensor".

@@ -51,10 +51,31 @@ pub enum ActionGoal {
     Avoid {
         goal: Pose2,
     },
+    /// Stand still and bring the fork to `height_m`.
+    Fork {
+        height_m: f64,
+    },
+}
+
+/// How an action is run besides its goal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActionLimits {
+    /// Speed limit (None: the vehicle's).
+    pub v_max_mps: Option<f64>,
+    /// Fork set-point (None: hold the fork where it is when the action starts).
+    pub fork_m: Option<f64>,
+}
+
+impl ActionLimits {
+    pub const NONE: Self = Self {
+        v_max_mps: None,
+        fork_m: None,
+    };
 }
 
 enum Active {
     Idle,
+    Fork(f64),
     Config(ConfigurationControl),
     Path(PathTracker),
     Avoid(CollisionAvoidance),
@@ -79,7 +100,13 @@ pub struct TickStatus {
 /// The decisions of the action process, as a pure function of the samples
 /// it is given and the time.
 pub struct ActionCore {
+    /// The vehicle's parameters, and those of the running action (its speed limit).
+    base: ControlParams,
     params: ControlParams,
+    fork_tolerance_m: f64,
+    /// The fork set-point of the running action (None: latch the measured
+    /// height at the next step).
+    fork_m: Option<f64>,
     pose_deadline_ns: u64,
     scan_deadline_ns: u64,
     estimator: PoseEstimator,
@@ -105,7 +132,10 @@ impl ActionCore {
         let params = ControlParams::from_config(cfg)?;
         Ok(Self {
             estimator: PoseEstimator::new(params.fix_gain),
+            base: params.clone(),
             params,
+            fork_tolerance_m: cfg.mission.fork_tolerance_m,
+            fork_m: None,
             pose_deadline_ns: cfg.control.pose_deadline_ms * 1_000_000,
             scan_deadline_ns: cfg.control.scan_deadline_ms * 1_000_000,
             fix_stamp_ns: 0,
@@ -128,8 +158,22 @@ impl ActionCore {
 
     /// A new command from the sequencer.
     pub fn command(&mut self, goal: &ActionGoal) -> anyhow::Result<()> {
+        self.command_with(goal, ActionLimits::NONE)
+    }
+
+    /// A new command with its speed limit and fork set-point.
+    pub fn command_with(&mut self, goal: &ActionGoal, limits: ActionLimits) -> anyhow::Result<()> {
+        self.params = self.base.clone();
+        if let Some(v) = limits.v_max_mps.filter(|v| v.is_finite() && *v > 0.0) {
+            self.params.v_max_mps = v.min(self.base.v_max_mps);
+        }
+        self.fork_m = limits.fork_m.filter(|f| f.is_finite());
         self.active = match goal {
             ActionGoal::Idle => Active::Idle,
+            ActionGoal::Fork { height_m } => {
+                self.fork_m = Some(*height_m);
+                Active::Fork(*height_m)
+            }
             ActionGoal::Configuration { goal, direction } => {
                 Active::Config(ConfigurationControl::new(*goal, *direction))
             }
@@ -218,8 +262,18 @@ impl ActionCore {
         let mut source = self
             .fix_stamp_ns
             .max(self.vehicle.map_or(0, |v| v.stamp_ns));
+        let fork_now = self.vehicle.map(|v| v.fork_m);
+        if self.fork_m.is_none() {
+            self.fork_m = fork_now;
+        }
         let (cmd, mode) = match (&mut self.active, pose) {
             (Active::Idle, _) => (Command::ZERO, CommandMode::Idle),
+            (Active::Fork(h), _) => {
+                let err = fork_now.map_or(f64::INFINITY, |f| (f - *h).abs());
+                st.reached = err <= self.fork_tolerance_m;
+                st.distance_m = err;
+                (Command::ZERO, CommandMode::Auto)
+            }
             (Active::Config(c), Some(pose)) => {
                 let o = c.step(p, pose, steer, dt);
                 st.reached = o.reached;
@@ -276,7 +330,7 @@ impl ActionCore {
             seq: self.seq,
             v_mps: cmd.v_mps,
             steer_rad: cmd.steer_rad,
-            fork_m: self.vehicle.map_or(0.0, |v| v.fork_m),
+            fork_m: self.fork_m.unwrap_or(0.0),
             mode: mode as u8,
             fault_reset: false,
             source_kind: self.trigger.0,
@@ -318,7 +372,19 @@ pub fn goal_of(c: &shared::msg::ActionCommand) -> anyhow::Result<ActionGoal> {
             }
         }
         ActionMode::Avoid => ActionGoal::Avoid { goal },
+        ActionMode::Fork => {
+            anyhow::ensure!(c.fork_m.is_finite(), "a fork action needs a height");
+            ActionGoal::Fork { height_m: c.fork_m }
+        }
     })
+}
+
+/// The speed limit and fork set-point an action command asks for.
+pub fn limits_of(c: &shared::msg::ActionCommand) -> ActionLimits {
+    ActionLimits {
+        v_max_mps: (c.v_max_mps > 0.0).then_some(c.v_max_mps),
+        fork_m: c.fork_m.is_finite().then_some(c.fork_m),
+    }
 }
 
 /// The action process: commands from sequencer/action_command, status on
@@ -401,7 +467,7 @@ fn run_loop(
                                     c.seq,
                                     ActionMode::from_u8(c.mode)
                                 );
-                                core.command(&goal)?;
+                                core.command_with(&goal, limits_of(&c))?;
                                 running = c;
                             }
                             Err(e) => tracing::warn!("action command {} refused: {e:#}", c.seq),

@@ -276,6 +276,7 @@ impl Bridge {
             command_stamp_ns: self.written.map_or(0, |w| w.1),
             command_source_stamp_ns: self.written.map_or(0, |w| w.2),
             command_written_ns: self.written.map_or(0, |w| w.3),
+            loaded: i.status & status::LOAD != 0,
         }
     }
 }

@@ -6,10 +6,12 @@
 
 mod control;
 mod mesh;
+mod mission;
 mod vehicle;
 
 pub use control::ControlConfig;
 pub use mesh::*;
+pub use mission::*;
 pub use vehicle::*;
 
 use serde::de::DeserializeOwned;

@@ -19,6 +19,9 @@ pub struct VehicleConfig {
     pub serial: SerialPorts,
     pub sensors: Sensors,
     pub sim: SimConfig,
+    /// How this vehicle picks and places; the sequencer's timeouts.
+    #[serde(default)]
+    pub mission: super::MissionParams,
     /// The `[camera]` table: read and validated by the camera crate
     /// (`camera::CameraConfig`), which both the camera process and the
     /// simulator's renderer use.
@@ -186,6 +189,10 @@ pub struct SimConfig {
     /// Scheduled device faults, to test that drivers survive them.
     #[serde(default)]
     pub faults: Vec<Fault>,
+    /// The mission being run (config/missions/*.toml; empty: none): the
+    /// simulator plays its events, the deliberative layer takes its tasks.
+    #[serde(default)]
+    pub mission: PathBuf,
 }
 
 /// A device misbehaving for a while, as real ones do.
@@ -337,6 +344,7 @@ impl VehicleConfig {
             return Err(src.invalid("id", "must be non-empty ASCII letters, digits or _"));
         }
         self.control.validate(src)?;
+        self.mission.validate(src)?;
         Ok(())
     }
 
