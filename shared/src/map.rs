@@ -86,6 +86,9 @@ pub struct Station {
     pub theta_rad: f64,
     #[serde(default)]
     pub z_m: f64,
+    /// Fork carriage to the face at the approach pose (else mission.approach_m).
+    #[serde(default)]
+    pub approach_m: Option<f64>,
 }
 
 impl MovingObstacle {

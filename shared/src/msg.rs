@@ -659,25 +659,32 @@ pub enum PlanStatus {
     Idle = 0,
     /// Run it.
     Active = 1,
-    /// The task asked for cannot be done (see `reason`).
-    Rejected = 2,
     /// The task was cancelled: stop where you are.
-    Cancelled = 3,
+    Cancelled = 2,
     /// Every task is done.
-    Done = 4,
+    Done = 3,
     /// The task failed while running (no route left, engagement failed).
-    Failed = 5,
+    Failed = 4,
 }
 
 impl PlanStatus {
     pub fn from_u8(v: u8) -> Self {
         match v {
             1 => Self::Active,
-            2 => Self::Rejected,
-            3 => Self::Cancelled,
-            4 => Self::Done,
-            5 => Self::Failed,
+            2 => Self::Cancelled,
+            3 => Self::Done,
+            4 => Self::Failed,
             _ => Self::Idle,
+        }
+    }
+
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::Idle => "idle",
+            Self::Active => "active",
+            Self::Cancelled => "cancelled",
+            Self::Done => "done",
+            Self::Failed => "failed",
         }
     }
 }
@@ -699,8 +706,12 @@ pub struct Plan {
     /// The step to run first: 0 for a new task, the replanned step after a
     /// timeout.
     pub resume_step: u8,
-    /// The [`TaskRequest::seq`] this plan answers (0: from the mission file).
+    /// The last [`TaskRequest::seq`] answered, whether it was accepted
+    /// (queued or run) and why not in `reason`.
     pub request_seq: u64,
+    pub request_accepted: bool,
+    /// Tasks waiting behind this one.
+    pub queued: u32,
     pub tasks_total: u32,
     pub tasks_done: u32,
     pub replans: u32,
@@ -726,6 +737,8 @@ impl Default for Plan {
             step_count: 0,
             resume_step: 0,
             request_seq: 0,
+            request_accepted: false,
+            queued: 0,
             tasks_total: 0,
             tasks_done: 0,
             replans: 0,

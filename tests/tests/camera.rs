@@ -15,7 +15,7 @@ fn the_pallet_seen_on_simulated_frames_matches_the_truth() {
     let start = map.lines().find(|l| l.starts_with("start =")).unwrap();
     let map = map.replace(
         start,
-        r#"start = { name = "before_pickup", x_m = 23.0, y_m = 10.3, theta_rad = 0.05 }"#,
+        r#"start = { name = "before_pickup", x_m = 24.0, y_m = 12.1, theta_rad = 0.05 }"#,
     );
     let file = t.dir.join("map.toml");
     std::fs::write(&file, map).unwrap();

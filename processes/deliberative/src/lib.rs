@@ -1,5 +1,10 @@
-//! Deliberative layer: plans tasks into series of actions, paths with A* over
-//! the map's via points (paper section 4.1). The planner is pure
-//! ([`planner`]); the process around it is still to come.
+//! Deliberative layer: plans tasks into series of actions ([`tasks`]), paths
+//! with A* over the map's via points ([`planner`], paper section 4.1), and the
+//! process that takes tasks, publishes deliberative/plan, replans on the
+//! sequencer's timeout and follows the progress ([`process`]).
 
 pub mod planner;
+pub mod process;
+pub mod tasks;
+
+pub use process::run;

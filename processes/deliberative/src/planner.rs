@@ -60,6 +60,16 @@ impl Graph {
         Ok(g)
     }
 
+    /// The graph node of a via point (its index in the map's list).
+    pub fn node(&self, name: &str) -> Option<usize> {
+        self.names.iter().position(|n| n == name)
+    }
+
+    /// The name of a graph node.
+    pub fn name(&self, node: usize) -> Option<&str> {
+        self.names.get(node).map(String::as_str)
+    }
+
     fn index(&self, name: &str) -> Result<usize, PlanError> {
         self.names
             .iter()

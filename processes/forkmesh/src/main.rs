@@ -4,6 +4,8 @@
 //! process was built from the same message layouts.
 
 mod drive;
+mod mission;
+mod operator;
 mod status;
 mod up;
 mod watch;
@@ -30,6 +32,15 @@ enum Command {
     Run { process: Process },
     /// Supervise the mesh (config/mesh.toml): with --sim, the simulated vehicle too.
     Up(up::UpArgs),
+    /// Give the deliberative layer a task (move a pallet), or cancel the running one.
+    Task(operator::TaskArgs),
+    /// The operator's reset button: the PLC's fault reset, and the sequencer
+    /// leaves Fault (after an e-stop or a bumper).
+    Reset,
+    /// Hold the mission where it is (the vehicle stops).
+    Pause,
+    /// Go on after a pause.
+    Resume,
     /// Jog the vehicle by hand (manual mode): publish motor commands for a while.
     Drive(drive::DriveArgs),
     /// Watch the resource topics arrive in shared memory: rates, ages, values.
@@ -59,6 +70,8 @@ pub enum Process {
     PlcBridge,
     Action,
     Camera,
+    Sequencer,
+    Deliberative,
 }
 
 impl Process {
@@ -70,6 +83,8 @@ impl Process {
             Process::PlcBridge => "plc-bridge",
             Process::Action => "action",
             Process::Camera => "camera",
+            Process::Sequencer => "sequencer",
+            Process::Deliberative => "deliberative",
         }
     }
 }
@@ -81,6 +96,10 @@ fn main() {
         Some(Command::Up(args)) => up::up(args),
         Some(Command::Status(args)) => status::status(args),
         Some(Command::Drive(args)) => drive::drive(args),
+        Some(Command::Task(args)) => operator::task(args),
+        Some(Command::Reset) => operator::press(operator::Button::Reset),
+        Some(Command::Pause) => operator::press(operator::Button::Pause),
+        Some(Command::Resume) => operator::press(operator::Button::Resume),
         Some(Command::Watch(args)) => watch::watch(args),
         Some(Command::Clean) => clean(),
         Some(Command::Simulate(args)) => {
@@ -121,5 +140,7 @@ fn run_process(process: Process) -> Result<()> {
         Process::PlcBridge => plc_bridge::run(&cfg, &domain),
         Process::Action => action::process::run(&cfg, &domain),
         Process::Camera => camera::run(&cfg, &domain),
+        Process::Sequencer => sequencer::run(&cfg, &domain),
+        Process::Deliberative => deliberative::run(&cfg, &domain),
     }
 }

@@ -1,10 +1,11 @@
 //! `forkmesh up`: the supervisor on the vehicle (or, with --sim, on the
-//! simulated vehicle).
+//! simulated vehicle); with --mission, it also follows the mission to its end
+//! (live progress, JSON summary, SVG picture) and then stops the mesh.
 
 use anyhow::Result;
 use std::path::PathBuf;
 
-#[derive(clap::Args, Debug)]
+#[derive(clap::Args, Debug, Clone)]
 pub struct UpArgs {
     /// Also start the simulator (the built-in simulated vehicle and its devices).
     #[arg(long)]
@@ -15,20 +16,47 @@ pub struct UpArgs {
     /// Write the death history (JSON) here when stopping.
     #[arg(long)]
     pub history: Option<PathBuf>,
+    /// Run this mission (config/missions/*.toml): its tasks go to the
+    /// deliberative layer, its events to the simulator; the mesh stops when
+    /// it ends.
+    #[arg(long)]
+    pub mission: Option<PathBuf>,
+    /// The map (default: the mission's, else vehicle.toml's sim.map).
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// Where the mission's JSON summary goes (default target/forkmesh/<mission>.json).
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Where the mission's SVG picture goes (default target/forkmesh/<mission>.svg).
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
+    /// Give up on the mission after this long, s.
+    #[arg(long, default_value_t = 900.0)]
+    pub timeout_s: f64,
 }
 
 impl UpArgs {
+    /// `cargo run --release` with no arguments: the paper's mission on the
+    /// simulated vehicle.
     pub fn simulated() -> Self {
         Self {
             sim: true,
             mesh: None,
             history: None,
+            mission: Some(PathBuf::from("config/missions/paper.toml")),
+            map: None,
+            summary: None,
+            svg: None,
+            timeout_s: 900.0,
         }
     }
 }
 
 pub fn up(args: UpArgs) -> Result<()> {
     shared::logging::init("up");
+    if args.mission.is_some() {
+        return crate::mission::run(args);
+    }
     let (_cfg, domain) = crate::load()?;
     supervisor::up(
         supervisor::Options {

@@ -1,5 +1,10 @@
 //! Sequencing layer: the finite state machine of the paper's Figure 7 that
 //! regulates planning, path tracking, collision avoidance and configuration
-//! control. The FSM is pure ([`fsm`]); the process around it is still to come.
+//! control ([`fsm`], pure), extended with the pick-and-place steps, Fault and
+//! Paused ([`core`], pure), and the process around them ([`process`]).
 
+pub mod core;
 pub mod fsm;
+pub mod process;
+
+pub use process::run;

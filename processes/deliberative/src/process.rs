@@ -1,0 +1,403 @@
+//! The deliberative process: tasks from the mission file (vehicle.toml's
+//! `sim.mission`) and from `forkmesh task` (deliberative/task), one at a time
+//! in order; each planned by [`TaskPlanner`] from the vehicle's pose and
+//! published on deliberative/plan. It follows the sequencer (sequencer/state):
+//! a new replan request (the collision-avoidance timeout, TO) gives a new
+//! revision whose travel step starts again from the failed edge's first node
+//! without that edge (and any that failed before in this task); a completed
+//! task updates the inventory and the next task starts. A task it cannot do
+//! is refused with the reason (on the plan's answer fields, and in the log).
+
+use crate::tasks::{Inventory, Location, Step, TaskError, TaskPlanner};
+use anyhow::{Context, Result};
+use shared::config::{Mission, TaskSpec, VehicleConfig};
+use shared::geometry::Pose2;
+use shared::ipc::{Domain, Mesh};
+use shared::map::Map;
+use shared::msg::{
+    self, NOT_A_NODE, Plan, PlanStatus, PlanStep, SeqState, SequencerState, StepKind, TaskRequest,
+};
+use shared::topics;
+use std::collections::VecDeque;
+use std::time::Duration;
+
+/// The running task.
+#[derive(Debug, Clone)]
+struct Running {
+    id: u32,
+    spec: TaskSpec,
+    steps: Vec<Step>,
+    failed: Vec<(usize, usize)>,
+    resume_step: usize,
+}
+
+/// Everything the deliberative layer decides, apart from I/O.
+pub struct Deliberative {
+    pub planner: TaskPlanner,
+    pub inventory: Inventory,
+    queue: VecDeque<TaskSpec>,
+    running: Option<Running>,
+    status: PlanStatus,
+    next_id: u32,
+    tasks_total: u32,
+    tasks_done: u32,
+    replans: u32,
+    /// Counts every change of the running plan (new task, replan, cancel):
+    /// a new revision replaces the running action at once.
+    revision: u32,
+    /// The plan as last published, with the answer to the last request.
+    plan: Plan,
+    seen_replans: u32,
+    seen_completed: u32,
+    seen_request: u64,
+    /// Where the vehicle is (for planning).
+    pub pose: Option<Pose2>,
+    fork_m: f64,
+    changed: bool,
+    reason: String,
+}
+
+impl Deliberative {
+    pub fn new(planner: TaskPlanner) -> Self {
+        Self {
+            inventory: Inventory::from_map(&planner.map),
+            planner,
+            queue: VecDeque::new(),
+            running: None,
+            status: PlanStatus::Idle,
+            next_id: 1,
+            tasks_total: 0,
+            tasks_done: 0,
+            replans: 0,
+            revision: 0,
+            plan: Plan::default(),
+            seen_replans: 0,
+            seen_completed: 0,
+            seen_request: 0,
+            pose: None,
+            fork_m: 0.0,
+            changed: true,
+            reason: String::new(),
+        }
+    }
+
+    /// Queue a task after checking it against the map and the inventory
+    /// (with what the queued tasks will have moved).
+    pub fn submit(&mut self, task: TaskSpec) -> Result<(), TaskError> {
+        let mut inv = self.inventory.clone();
+        if let Some(r) = &self.running {
+            inv.pallets
+                .insert(r.spec.pallet.clone(), Location::Carried(r.id));
+            if r.spec.pallet == task.pallet {
+                return Err(TaskError::Carried(task.pallet.clone()));
+            }
+        }
+        for q in &self.queue {
+            inv.pallets
+                .insert(q.pallet.clone(), Location::At(q.to.clone()));
+        }
+        self.planner.check(&task, &inv)?;
+        tracing::info!(
+            "task accepted: {} from {} to {} ({} queued before it)",
+            task.pallet,
+            task.from,
+            task.to,
+            self.queue.len() + usize::from(self.running.is_some())
+        );
+        self.queue.push_back(task);
+        self.tasks_total += 1;
+        self.changed = true;
+        Ok(())
+    }
+
+    /// Cancel the running task (and the queue).
+    pub fn cancel(&mut self) {
+        if let Some(r) = self.running.take() {
+            tracing::warn!("task {} cancelled", r.id);
+            // Where the pallet ends up is not known: the operator will say.
+            self.status = PlanStatus::Cancelled;
+            self.revision += 1;
+        }
+        self.tasks_total -= self.queue.len() as u32;
+        self.queue.clear();
+        self.changed = true;
+    }
+
+    /// A request from `forkmesh task`.
+    pub fn on_request(&mut self, r: &TaskRequest) {
+        if r.seq == self.seen_request {
+            return;
+        }
+        self.seen_request = r.seq;
+        let (accepted, reason) = if r.cancel {
+            let had = self.running.is_some();
+            self.cancel();
+            (
+                had,
+                if had {
+                    "cancelled".to_string()
+                } else {
+                    "no task to cancel".into()
+                },
+            )
+        } else {
+            let task = TaskSpec {
+                pallet: msg::text(&r.pallet).to_string(),
+                from: msg::text(&r.from).to_string(),
+                to: msg::text(&r.to).to_string(),
+            };
+            match self.submit(task) {
+                Ok(()) => (true, "accepted".to_string()),
+                Err(e) => {
+                    tracing::warn!("task refused: {e}");
+                    (false, e.to_string())
+                }
+            }
+        };
+        self.plan.request_seq = r.seq;
+        self.plan.request_accepted = accepted;
+        self.reason = reason;
+        self.changed = true;
+    }
+
+    /// What the sequencer reports.
+    pub fn on_sequencer(&mut self, s: &SequencerState) {
+        if s.replan_requests > self.seen_replans {
+            self.seen_replans = s.replan_requests;
+            if self.running.as_ref().is_some_and(|r| r.id == s.task_id) {
+                self.replan(s);
+            }
+        }
+        if s.tasks_completed > self.seen_completed {
+            self.seen_completed = s.tasks_completed;
+            if let Some(r) = self.running.take().filter(|r| r.id == s.task_id) {
+                tracing::info!("task {} done: {} at {}", r.id, r.spec.pallet, r.spec.to);
+                self.inventory
+                    .pallets
+                    .insert(r.spec.pallet.clone(), Location::At(r.spec.to.clone()));
+                self.tasks_done += 1;
+                self.changed = true;
+            }
+        }
+        if SeqState::from_u8(s.state) == SeqState::Failed
+            && self.status == PlanStatus::Active
+            && self.running.as_ref().is_some_and(|r| r.id == s.task_id)
+        {
+            self.status = PlanStatus::Failed;
+            self.reason = format!("the sequencer failed: {}", msg::text(&s.reason));
+            tracing::error!("task {}: {}", s.task_id, self.reason);
+            self.running = None;
+            self.changed = true;
+        }
+    }
+
+    fn replan(&mut self, s: &SequencerState) {
+        let Some(r) = self.running.as_mut() else {
+            return;
+        };
+        let i = usize::from(s.step_index);
+        let (a, b) = (s.failed_from, s.failed_to);
+        let Some(step) = r.steps.get(i).filter(|st| st.kind == StepKind::Travel) else {
+            return;
+        };
+        let from = self.pose.unwrap_or(step.goal);
+        let start = (a != NOT_A_NODE).then_some(usize::from(a));
+        if a != NOT_A_NODE && b != NOT_A_NODE {
+            r.failed.push((usize::from(a), usize::from(b)));
+        }
+        let to_site = if i == 0 { &r.spec.from } else { &r.spec.to };
+        let result = self.planner.site(to_site).and_then(|site| {
+            self.planner
+                .travel(from, start, &site, &r.failed, step.fork_m)
+        });
+        match result {
+            Ok(mut travel) => {
+                travel.loaded_after = step.loaded_after;
+                r.steps[i] = travel;
+                r.resume_step = i;
+                self.replans += 1;
+                self.revision += 1;
+                tracing::info!(
+                    "task {} replanned (revision {}) without {} failed edge(s)",
+                    r.id,
+                    self.revision,
+                    r.failed.len()
+                );
+            }
+            Err(e) => {
+                tracing::error!("task {}: no route left: {e}", r.id);
+                self.status = PlanStatus::Failed;
+                self.reason = format!("replan failed: {e}");
+                self.running = None;
+            }
+        }
+        self.changed = true;
+    }
+
+    /// Start the next task when none runs.
+    fn advance(&mut self) {
+        if self.running.is_some() || self.status == PlanStatus::Failed {
+            return;
+        }
+        let Some(pose) = self.pose else {
+            return; // no pose yet: cannot plan the first travel
+        };
+        while let Some(spec) = self.queue.pop_front() {
+            match self.planner.plan(&spec, pose, &self.inventory) {
+                Ok(steps) => {
+                    let id = self.next_id;
+                    self.next_id += 1;
+                    tracing::info!(
+                        "task {id}: {} from {} to {}: {} steps, {:.1} m",
+                        spec.pallet,
+                        spec.from,
+                        spec.to,
+                        steps.len(),
+                        steps.iter().map(|s| s.length_m).sum::<f64>()
+                    );
+                    self.running = Some(Running {
+                        id,
+                        spec,
+                        steps,
+                        failed: Vec::new(),
+                        resume_step: 0,
+                    });
+                    self.status = PlanStatus::Active;
+                    self.revision += 1;
+                    self.changed = true;
+                    return;
+                }
+                Err(e) => {
+                    tracing::error!("task {} dropped: {e}", spec.pallet);
+                    self.reason = e.to_string();
+                    self.tasks_total -= 1;
+                    self.changed = true;
+                }
+            }
+        }
+        if self.tasks_total > 0 && self.tasks_done == self.tasks_total {
+            if self.status != PlanStatus::Done {
+                tracing::info!("all {} task(s) done", self.tasks_done);
+                self.changed = true;
+            }
+            self.status = PlanStatus::Done;
+        }
+    }
+
+    /// The plan to publish, if it changed since the last call.
+    pub fn poll(&mut self, now_ns: u64) -> Option<Plan> {
+        self.advance();
+        if !std::mem::take(&mut self.changed) {
+            return None;
+        }
+        let p = &mut self.plan;
+        p.stamp_ns = now_ns;
+        p.seq += 1;
+        p.status = self.status as u8;
+        p.tasks_total = self.tasks_total;
+        p.tasks_done = self.tasks_done;
+        p.replans = self.replans;
+        p.queued = self.queue.len() as u32;
+        p.revision = self.revision;
+        msg::set_text(&mut p.reason, &self.reason);
+        match &self.running {
+            Some(r) => {
+                p.task_id = r.id;
+                p.pallet = msg::name(&r.spec.pallet);
+                p.from = msg::name(&r.spec.from);
+                p.to = msg::name(&r.spec.to);
+                p.resume_step = r.resume_step as u8;
+                p.step_count = r.steps.len().min(msg::MAX_STEPS) as u8;
+                p.steps = [PlanStep::default(); msg::MAX_STEPS];
+                for (slot, s) in p.steps.iter_mut().zip(&r.steps) {
+                    *slot = to_msg(s);
+                }
+                p.path_length_m = r.steps.iter().map(|s| s.length_m).sum();
+                p.lower_bound_s = self.planner.lower_bound_s(&r.steps, self.fork_m);
+            }
+            None => {
+                p.step_count = 0;
+            }
+        }
+        Some(*p)
+    }
+}
+
+/// A plan step as it goes on shared memory.
+pub fn to_msg(s: &Step) -> PlanStep {
+    let mut m = PlanStep {
+        kind: s.kind as u8,
+        direction: s.direction,
+        via_count: s.via.len().min(msg::MAX_VIA_POINTS) as u16,
+        goal_x_m: s.goal.x,
+        goal_y_m: s.goal.y,
+        goal_theta_rad: s.goal.theta,
+        fork_m: s.fork_m,
+        tag_id: s.tag_id,
+        loaded_after: s.loaded_after,
+        length_m: s.length_m,
+        ..Default::default()
+    };
+    for (i, v) in s.via.iter().take(msg::MAX_VIA_POINTS).enumerate() {
+        m.via_node[i] = v.node.map_or(NOT_A_NODE, |n| n as u16);
+        m.via_x_m[i] = v.x;
+        m.via_y_m[i] = v.y;
+    }
+    m
+}
+
+/// The map a mission is written for, else vehicle.toml's.
+pub fn mission_and_map(cfg: &VehicleConfig) -> Result<(Option<Mission>, Map)> {
+    let mission = if cfg.sim.mission.as_os_str().is_empty() {
+        None
+    } else {
+        Some(Mission::load(&cfg.sim.mission)?)
+    };
+    let map_file = mission
+        .as_ref()
+        .and_then(|m| m.map.clone())
+        .unwrap_or_else(|| cfg.sim.map.clone());
+    let map = Map::load(&map_file)?;
+    Ok((mission, map))
+}
+
+pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
+    let (mission, map) = mission_and_map(cfg)?;
+    let planner = TaskPlanner::new(map, cfg).context("the map cannot be planned over")?;
+    let mut core = Deliberative::new(planner);
+    if let Some(m) = &mission {
+        tracing::info!("mission `{}`: {} task(s)", m.name, m.tasks.len());
+        for t in &m.tasks {
+            core.submit(t.clone())
+                .with_context(|| format!("mission `{}`: task {t:?}", m.name))?;
+        }
+    }
+    let mesh = Mesh::open("deliberative", domain)?;
+    let plans = mesh.publisher(topics::PLAN)?;
+    let requests = mesh.subscriber(topics::TASK_REQUEST)?;
+    let sequencer = mesh.subscriber(topics::SEQUENCER_STATE)?;
+    let poses = mesh.subscriber(topics::POSE)?;
+    let vehicle = mesh.subscriber(topics::VEHICLE)?;
+    // A request older than this process was answered by the one before it.
+    if let Some(r) = requests.latest()? {
+        core.seen_request = r.seq;
+    }
+    while mesh.sleep(Duration::from_millis(50)) {
+        if let Some(p) = poses.latest()?.filter(|p| p.valid) {
+            core.pose = Some(Pose2::new(p.x_m, p.y_m, p.theta_rad));
+        }
+        if let Some(v) = vehicle.latest()? {
+            core.fork_m = v.fork_m;
+        }
+        if let Some(r) = requests.latest()? {
+            core.on_request(&r);
+        }
+        for s in sequencer.drain()? {
+            core.on_sequencer(&s);
+        }
+        if let Some(plan) = core.poll(shared::clock::now_ns()) {
+            plans.publish(plan)?;
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,483 @@
+//! A task ("move pallet P from station A to station B") as the paper's series
+//! of actions: travel to the pallet's approach area, engage it with
+//! vision-guided configuration control, lift, retreat, travel through via
+//! points to the drop station, raise the load to the station's level, place
+//! it, lower, retreat. Pure: the process ([`crate::process`]) feeds it the map,
+//! the vehicle's pose and where the pallets are.
+//!
+//! Geometry (a station is where a pallet's face stands, `theta_rad` pointing
+//! from the face into the pallet): engaged, the fork carriage is
+//! `engage_gap_m` from the face, so O_b is `front_m + engage_gap_m` behind it;
+//! at the approach pose the carriage is `approach_m` from the face, where the
+//! camera measures the pallet and from where the last via point leads in.
+
+use crate::planner::{Graph, PlanError};
+use shared::config::{MissionParams, TaskSpec, VehicleConfig};
+use shared::geometry::Pose2;
+use shared::map::{Map, Station};
+use shared::msg::{StepKind, direction};
+use std::collections::BTreeMap;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TaskError {
+    #[error("unknown pallet `{0}`")]
+    UnknownPallet(String),
+    #[error("unknown station `{0}`")]
+    UnknownStation(String),
+    #[error("pallet `{pallet}` is not at `{station}` (it is {at})")]
+    NotThere {
+        pallet: String,
+        station: String,
+        at: String,
+    },
+    #[error("pallet `{0}` is already carried")]
+    Carried(String),
+    #[error("station `{station}` is taken by pallet `{by}`")]
+    Occupied { station: String, by: String },
+    #[error("{0}")]
+    NoPath(#[from] PlanError),
+    #[error("the map has no via points to plan over")]
+    NoGraph,
+}
+
+/// Where a pallet is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Location {
+    At(String),
+    /// On the fork, by the task with this id.
+    Carried(u32),
+}
+
+/// Where every pallet of the map is.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Inventory {
+    pub pallets: BTreeMap<String, Location>,
+}
+
+impl Inventory {
+    pub fn from_map(map: &Map) -> Self {
+        Self {
+            pallets: map
+                .pallets
+                .iter()
+                .map(|p| (p.name.clone(), Location::At(p.station.clone())))
+                .collect(),
+        }
+    }
+
+    fn at(&self, station: &str) -> Option<&str> {
+        self.pallets
+            .iter()
+            .find(|(_, l)| matches!(l, Location::At(s) if s == station))
+            .map(|(p, _)| p.as_str())
+    }
+}
+
+/// A via point of a travel step: a graph node or a free point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Via {
+    pub node: Option<usize>,
+    pub x: f64,
+    pub y: f64,
+}
+
+/// One action of a plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    pub kind: StepKind,
+    pub direction: u8,
+    pub via: Vec<Via>,
+    pub goal: Pose2,
+    pub fork_m: f64,
+    pub tag_id: u32,
+    pub loaded_after: bool,
+    pub length_m: f64,
+}
+
+/// A station's poses for the vehicle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Site {
+    pub name: String,
+    pub engaged: Pose2,
+    pub approach: Pose2,
+    pub z_m: f64,
+    /// The graph node the approach is entered from.
+    pub entry: usize,
+}
+
+pub struct TaskPlanner {
+    pub map: Map,
+    pub graph: Graph,
+    pub params: MissionParams,
+    front_m: f64,
+    v_max_mps: f64,
+    fork_speed_mps: f64,
+}
+
+/// Closer than this to a via point, the vehicle starts at the via point itself.
+const AT_NODE_M: f64 = 0.5;
+
+fn polyline_length(points: &[Via]) -> f64 {
+    points
+        .windows(2)
+        .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
+        .sum()
+}
+
+impl TaskPlanner {
+    pub fn new(map: Map, cfg: &VehicleConfig) -> Result<Self, TaskError> {
+        if map.via_points.is_empty() {
+            return Err(TaskError::NoGraph);
+        }
+        Ok(Self {
+            graph: Graph::from_map(&map)?,
+            map,
+            params: cfg.mission.clone(),
+            front_m: cfg.geometry.front_m,
+            v_max_mps: cfg.limits.v_max_mps,
+            fork_speed_mps: cfg.dynamics.fork_speed_max_mps,
+        })
+    }
+
+    fn station(&self, name: &str) -> Result<&Station, TaskError> {
+        self.map
+            .station(name)
+            .ok_or_else(|| TaskError::UnknownStation(name.to_string()))
+    }
+
+    /// The vehicle's poses at a station.
+    pub fn site(&self, name: &str) -> Result<Site, TaskError> {
+        let s = self.station(name)?;
+        let face = Pose2::new(s.x_m, s.y_m, s.theta_rad);
+        let approach_m = s.approach_m.unwrap_or(self.params.approach_m);
+        let engaged = face.compose(-(self.front_m + self.params.engage_gap_m), 0.0, 0.0);
+        let approach = face.compose(-(self.front_m + approach_m), 0.0, 0.0);
+        let entry = self.nearest_node(approach.x, approach.y)?;
+        Ok(Site {
+            name: name.to_string(),
+            engaged,
+            approach,
+            z_m: s.z_m,
+            entry,
+        })
+    }
+
+    fn nearest_node(&self, x: f64, y: f64) -> Result<usize, TaskError> {
+        let name = self.graph.nearest(x, y).ok_or(TaskError::NoGraph)?;
+        self.graph.node(name).ok_or(TaskError::NoGraph)
+    }
+
+    /// Travel from `from` to the approach pose of `to`, over the graph from
+    /// `start` (else the node nearest to `from`), without `failed` edges.
+    pub fn travel(
+        &self,
+        from: Pose2,
+        start: Option<usize>,
+        to: &Site,
+        failed: &[(usize, usize)],
+        fork_m: f64,
+    ) -> Result<Step, TaskError> {
+        let start = match start {
+            Some(n) => n,
+            None => self.nearest_node(from.x, from.y)?,
+        };
+        let name = |n: usize| self.graph.name(n).unwrap_or("?").to_string();
+        let failed: Vec<(String, String)> =
+            failed.iter().map(|&(a, b)| (name(a), name(b))).collect();
+        let path = self
+            .graph
+            .shortest(&name(start), &name(to.entry), &failed)?;
+        let mut via = vec![Via {
+            node: None,
+            x: from.x,
+            y: from.y,
+        }];
+        for (n, (x, y)) in path.via_points.iter().zip(&path.points) {
+            let node = self.graph.node(n);
+            let last = via[via.len() - 1];
+            if (last.x - x).hypot(last.y - y) < AT_NODE_M && last.node.is_none() {
+                via.pop(); // the vehicle stands at this via point already
+            }
+            via.push(Via { node, x: *x, y: *y });
+        }
+        let last = via[via.len() - 1];
+        if (last.x - to.approach.x).hypot(last.y - to.approach.y) < AT_NODE_M {
+            via.pop();
+        }
+        via.push(Via {
+            node: None,
+            x: to.approach.x,
+            y: to.approach.y,
+        });
+        if via.len() < 2 {
+            via.insert(
+                0,
+                Via {
+                    node: None,
+                    x: from.x,
+                    y: from.y,
+                },
+            );
+        }
+        via.truncate(shared::msg::MAX_VIA_POINTS);
+        Ok(Step {
+            kind: StepKind::Travel,
+            direction: direction::FORWARD,
+            length_m: polyline_length(&via),
+            via,
+            goal: to.approach,
+            fork_m,
+            tag_id: 0,
+            loaded_after: false,
+        })
+    }
+
+    fn dock(&self, kind: StepKind, from: Pose2, goal: Pose2, fork_m: f64, loaded: bool) -> Step {
+        Step {
+            kind,
+            direction: if kind == StepKind::Retreat {
+                direction::BACKWARD
+            } else {
+                direction::FORWARD
+            },
+            via: Vec::new(),
+            goal,
+            fork_m,
+            tag_id: 0,
+            loaded_after: loaded,
+            length_m: from.distance(&goal),
+        }
+    }
+
+    fn fork(&self, kind: StepKind, at: Pose2, fork_m: f64, loaded: bool) -> Step {
+        Step {
+            kind,
+            direction: direction::AUTO,
+            via: Vec::new(),
+            goal: at,
+            fork_m,
+            tag_id: 0,
+            loaded_after: loaded,
+            length_m: 0.0,
+        }
+    }
+
+    /// Check a task against the inventory; returns the pallet's tag.
+    pub fn check(&self, task: &TaskSpec, inv: &Inventory) -> Result<u32, TaskError> {
+        let pallet = self
+            .map
+            .pallets
+            .iter()
+            .find(|p| p.name == task.pallet)
+            .ok_or_else(|| TaskError::UnknownPallet(task.pallet.clone()))?;
+        self.station(&task.from)?;
+        self.station(&task.to)?;
+        match inv.pallets.get(&task.pallet) {
+            Some(Location::Carried(_)) => return Err(TaskError::Carried(task.pallet.clone())),
+            Some(Location::At(s)) if *s != task.from => {
+                return Err(TaskError::NotThere {
+                    pallet: task.pallet.clone(),
+                    station: task.from.clone(),
+                    at: format!("at `{s}`"),
+                });
+            }
+            _ => {}
+        }
+        if let Some(by) = inv.at(&task.to).filter(|p| *p != task.pallet) {
+            return Err(TaskError::Occupied {
+                station: task.to.clone(),
+                by: by.to_string(),
+            });
+        }
+        Ok(pallet.tag_id)
+    }
+
+    /// The whole task from the vehicle's pose `from`.
+    pub fn plan(
+        &self,
+        task: &TaskSpec,
+        from: Pose2,
+        inv: &Inventory,
+    ) -> Result<Vec<Step>, TaskError> {
+        let tag_id = self.check(task, inv)?;
+        let (pick, drop) = (self.site(&task.from)?, self.site(&task.to)?);
+        let p = &self.params;
+        let engage_h = pick.z_m + p.engage_height_m;
+        let lifted_h = engage_h + p.lift_m;
+        let place_h = (drop.z_m + p.engage_height_m + p.lift_m).max(p.carry_height_m);
+        let set_down_h = drop.z_m + p.engage_height_m - p.set_down_m;
+        let mut engage = self.dock(
+            StepKind::Engage,
+            pick.approach,
+            pick.engaged,
+            engage_h,
+            false,
+        );
+        engage.tag_id = tag_id;
+        Ok(vec![
+            self.travel(from, None, &pick, &[], engage_h)?,
+            engage,
+            self.fork(StepKind::Lift, pick.engaged, lifted_h, true),
+            self.dock(
+                StepKind::Retreat,
+                pick.engaged,
+                pick.approach,
+                lifted_h,
+                true,
+            ),
+            self.travel(
+                pick.approach,
+                Some(pick.entry),
+                &drop,
+                &[],
+                p.carry_height_m,
+            )
+            .map(|mut s| {
+                s.loaded_after = true;
+                s
+            })?,
+            self.fork(StepKind::Lift, drop.approach, place_h, true),
+            self.dock(StepKind::Place, drop.approach, drop.engaged, place_h, true),
+            self.fork(StepKind::Lower, drop.engaged, set_down_h, false),
+            self.dock(
+                StepKind::Retreat,
+                drop.engaged,
+                drop.approach,
+                set_down_h,
+                false,
+            ),
+        ])
+    }
+
+    /// The lower bound of a plan's time: its motion at v_max plus the fork's
+    /// travel at full speed, starting from fork height `fork0`.
+    pub fn lower_bound_s(&self, steps: &[Step], fork0: f64) -> f64 {
+        let motion: f64 = steps.iter().map(|s| s.length_m).sum();
+        let mut fork = fork0;
+        let mut lift = 0.0;
+        for s in steps {
+            if s.fork_m.is_finite() {
+                lift += (s.fork_m - fork).abs();
+                fork = s.fork_m;
+            }
+        }
+        motion / self.v_max_mps + lift / self.fork_speed_mps
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn planner() -> TaskPlanner {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let map = Map::load(&root.join("config/maps/warehouse.toml")).unwrap();
+        let cfg = VehicleConfig::load(&root.join("config/vehicle.toml")).unwrap();
+        TaskPlanner::new(map, &cfg).unwrap()
+    }
+
+    fn task(p: &str, a: &str, b: &str) -> TaskSpec {
+        TaskSpec {
+            pallet: p.into(),
+            from: a.into(),
+            to: b.into(),
+        }
+    }
+
+    #[test]
+    fn the_paper_task_is_the_series_of_actions() {
+        let tp = planner();
+        let inv = Inventory::from_map(&tp.map);
+        let steps = tp
+            .plan(
+                &task("P1", "pickup", "drop"),
+                Pose2::new(3.0, 3.0, 0.0),
+                &inv,
+            )
+            .unwrap();
+        let kinds: Vec<_> = steps.iter().map(|s| s.kind).collect();
+        use StepKind::*;
+        assert_eq!(
+            kinds,
+            [
+                Travel, Engage, Lift, Retreat, Travel, Lift, Place, Lower, Retreat
+            ]
+        );
+        // Home (3, 3) -> v1 -> v2 -> v3 -> v4 -> the pick-up's approach.
+        let names: Vec<_> = steps[0]
+            .via
+            .iter()
+            .map(|v| v.node.and_then(|n| tp.graph.name(n)).unwrap_or("*"))
+            .collect();
+        assert_eq!(names, ["*", "v1", "v2", "v3", "v4", "*"]);
+        let pick = tp.site("pickup").unwrap();
+        assert!((pick.approach.x - (27.5 - 0.35 - 2.2)).abs() < 1e-9);
+        assert!((steps[1].goal.x - (27.5 - 0.37)).abs() < 1e-9);
+        assert_eq!(steps[1].tag_id, 1);
+        assert_eq!(steps[3].direction, direction::BACKWARD);
+        // The load is raised to the rack level (0.4 m) plus pocket and lift.
+        assert!(
+            (steps[5].fork_m - 0.545).abs() < 1e-9,
+            "{}",
+            steps[5].fork_m
+        );
+        assert!(steps[7].fork_m < 0.4 + 0.022 && !steps[7].loaded_after);
+        let lb = tp.lower_bound_s(&steps, 0.0);
+        let motion: f64 = steps.iter().map(|s| s.length_m).sum();
+        assert!(lb > motion / 0.8 && lb < motion / 0.8 + 20.0, "{lb}");
+    }
+
+    #[test]
+    fn bad_tasks_are_rejected_with_the_reason() {
+        let tp = planner();
+        let mut inv = Inventory::from_map(&tp.map);
+        let home = Pose2::new(3.0, 3.0, 0.0);
+        let e = tp
+            .plan(&task("P9", "pickup", "drop"), home, &inv)
+            .unwrap_err();
+        assert_eq!(e.to_string(), "unknown pallet `P9`");
+        let e = tp
+            .plan(&task("P1", "pickup", "dock7"), home, &inv)
+            .unwrap_err();
+        assert_eq!(e.to_string(), "unknown station `dock7`");
+        let e = tp
+            .plan(&task("P1", "drop", "pickup"), home, &inv)
+            .unwrap_err();
+        assert!(e.to_string().contains("is not at `drop`"), "{e}");
+        inv.pallets.insert("P1".into(), Location::Carried(1));
+        let e = tp
+            .plan(&task("P1", "pickup", "drop"), home, &inv)
+            .unwrap_err();
+        assert_eq!(e, TaskError::Carried("P1".into()));
+    }
+
+    #[test]
+    fn a_replanned_travel_avoids_the_failed_edge() {
+        let tp = planner();
+        let pick = tp.site("pickup").unwrap();
+        let n = |s: &str| tp.graph.node(s).unwrap();
+        // Stuck between v2 and v3: start again from v2 without v2-v3.
+        let at = Pose2::new(17.0, 3.0, 0.0);
+        let s = tp
+            .travel(at, Some(n("v2")), &pick, &[(n("v2"), n("v3"))], 0.05)
+            .unwrap();
+        let names: Vec<_> = s
+            .via
+            .iter()
+            .map(|v| v.node.and_then(|i| tp.graph.name(i)).unwrap_or("*"))
+            .collect();
+        assert_eq!(names, ["*", "v2", "v1", "v6", "v5", "v4", "*"]);
+        // With both ways round cut, there is no route.
+        let e = tp
+            .travel(
+                at,
+                Some(n("v2")),
+                &pick,
+                &[(n("v2"), n("v3")), (n("v1"), n("v2"))],
+                0.05,
+            )
+            .unwrap_err();
+        assert!(matches!(e, TaskError::NoPath(_)), "{e}");
+    }
+}

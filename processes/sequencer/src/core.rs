@@ -1,0 +1,823 @@
+//! The sequencing layer's decisions, as a pure function of the samples it is
+//! given and the time ([`Sequencer::tick`]); the process ([`crate::process`])
+//! feeds it and publishes what it decides.
+//!
+//! A plan (deliberative/plan) is a series of steps. A travel step runs the FSM
+//! of Figure 7 ([`crate::fsm`]) over the action modules: path tracking through
+//! the via points, collision avoidance (with its timer) to the next via point
+//! when an obstacle is on the way, planning (a replan request without the
+//! failed edge) on a timeout, configuration control into the goal
+//! configuration after the final via point. The pick-and-place steps around
+//! it: measuring (the camera's estimate of the pallet, averaged, at the
+//! approach pose), engaging (vision-guided configuration control), fork up /
+//! down (with the load sensor's answer: a lift that carries nothing is a
+//! missed engagement, retried after backing out), retreating, placing.
+//!
+//! Around all of it: Fault (e-stop, bumper: held until an operator's reset;
+//! a PLC trip: held until the PLC is armed again) and Paused (the operator,
+//! or the supervisor's safe stop). Leaving either restarts the interrupted
+//! step from where the vehicle is. Any step that takes longer than
+//! mission.step_timeout_s fails the task, with the reason.
+
+use crate::fsm::{self, Events};
+use shared::config::MissionParams;
+use shared::geometry::{Pose2, wrap};
+use shared::msg::{
+    ActionCommand, ActionMode, ActionStatus, MAX_VIA_POINTS, NOT_A_NODE, OperatorCommand, Pallet,
+    Plan, PlanStatus, PlanStep, SeqState, SequencerState, StepKind, VehicleState, direction,
+};
+use std::collections::VecDeque;
+
+/// Everything the sequencer looks at in one tick.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Inputs<'a> {
+    pub now_ns: u64,
+    pub plan: Option<&'a Plan>,
+    pub action: Option<&'a ActionStatus>,
+    pub vehicle: Option<&'a VehicleState>,
+    pub pose: Option<Pose2>,
+    pub pallet: Option<&'a Pallet>,
+    pub operator: Option<&'a OperatorCommand>,
+    /// The supervisor's safe stop, with its reason.
+    pub safe_stop: Option<&'a str>,
+}
+
+/// Why the sequencer holds in Fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FaultCause {
+    /// E-stop or bumper: an operator's reset.
+    Safety,
+    /// The PLC's watchdog: the bridge re-arms it.
+    Trip,
+}
+
+/// The vehicle's shape as the sequencer needs it.
+#[derive(Debug, Clone, Copy)]
+pub struct Geometry {
+    pub front_m: f64,
+}
+
+pub struct Sequencer {
+    p: MissionParams,
+    geometry: Geometry,
+    state: SeqState,
+    previous: SeqState,
+    transitions: u64,
+    reason: String,
+    events: Events,
+    plan: Option<Plan>,
+    revision: u32,
+    task_id: u32,
+    step_index: usize,
+    /// Recovery steps run before `step_index` (after a missed engagement).
+    extra: VecDeque<PlanStep>,
+    current: Option<PlanStep>,
+    /// The next via point of a travel step, and the via point the running
+    /// path command's second point is.
+    via_index: usize,
+    path_base: usize,
+    command: ActionCommand,
+    /// A command not yet published.
+    pending: bool,
+    step_started_ns: u64,
+    avoid_started_ns: u64,
+    measure_started_ns: u64,
+    samples: Vec<Pallet>,
+    engage_goal: Option<(Pose2, f64)>,
+    waiting_replan: bool,
+    replan_requests: u32,
+    failed: (u16, u16),
+    tasks_completed: u32,
+    engage_attempts: u32,
+    missed_engagements: u32,
+    fault: Option<FaultCause>,
+    /// The operator pressed reset (seen, not yet acted on).
+    reset_pressed: bool,
+    paused_by_operator: bool,
+    operator_seq: u64,
+    distance_left_m: f64,
+    last_pose: Option<Pose2>,
+}
+
+/// What a tick decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Output {
+    /// A new action command to publish.
+    pub command: Option<ActionCommand>,
+    /// The state changed (publish sequencer/state now).
+    pub transition: bool,
+}
+
+fn is_active(s: SeqState) -> bool {
+    !matches!(
+        s,
+        SeqState::Idle | SeqState::Done | SeqState::Failed | SeqState::Fault | SeqState::Paused
+    )
+}
+
+fn fig7(s: SeqState) -> Option<fsm::State> {
+    Some(match s {
+        SeqState::Planning => fsm::State::Planning,
+        SeqState::PathTracking => fsm::State::PathTracking,
+        SeqState::CollisionAvoidance => fsm::State::CollisionAvoidance,
+        SeqState::ConfigurationControl => fsm::State::ConfigurationControl,
+        _ => return None,
+    })
+}
+
+fn from_fig7(s: fsm::State) -> SeqState {
+    match s {
+        fsm::State::Planning => SeqState::Planning,
+        fsm::State::PathTracking => SeqState::PathTracking,
+        fsm::State::CollisionAvoidance => SeqState::CollisionAvoidance,
+        fsm::State::ConfigurationControl => SeqState::ConfigurationControl,
+    }
+}
+
+impl Sequencer {
+    pub fn new(p: MissionParams, geometry: Geometry) -> Self {
+        Self {
+            p,
+            geometry,
+            state: SeqState::Idle,
+            previous: SeqState::Idle,
+            transitions: 0,
+            reason: "no plan yet".into(),
+            events: Events::default(),
+            plan: None,
+            revision: 0,
+            task_id: 0,
+            step_index: 0,
+            extra: VecDeque::new(),
+            current: None,
+            via_index: 0,
+            path_base: 0,
+            command: ActionCommand::default(),
+            pending: false,
+            step_started_ns: 0,
+            avoid_started_ns: 0,
+            measure_started_ns: 0,
+            samples: Vec::new(),
+            engage_goal: None,
+            waiting_replan: false,
+            replan_requests: 0,
+            failed: (NOT_A_NODE, NOT_A_NODE),
+            tasks_completed: 0,
+            engage_attempts: 0,
+            missed_engagements: 0,
+            fault: None,
+            reset_pressed: false,
+            paused_by_operator: false,
+            operator_seq: 0,
+            distance_left_m: 0.0,
+            last_pose: None,
+        }
+    }
+
+    pub fn state(&self) -> SeqState {
+        self.state
+    }
+
+    /// Operator presses older than this process were handled by the one before.
+    pub fn ignore_operator_before(&mut self, seq: u64) {
+        self.operator_seq = seq;
+    }
+
+    fn go(&mut self, next: SeqState, reason: impl Into<String>) {
+        let reason = reason.into();
+        if next != self.state {
+            tracing::info!("{} -> {}: {reason}", self.state.label(), next.label());
+            self.previous = self.state;
+            self.state = next;
+            self.transitions += 1;
+        }
+        self.reason = reason;
+    }
+
+    fn issue(&mut self, now_ns: u64, mode: ActionMode, f: impl FnOnce(&mut ActionCommand)) {
+        let mut c = ActionCommand {
+            stamp_ns: now_ns,
+            seq: self.command.seq + 1,
+            step_id: self.task_id << 8 | self.step_index as u32,
+            mode: mode as u8,
+            ..Default::default()
+        };
+        if let Some(s) = &self.current {
+            c.fork_m = s.fork_m;
+        }
+        f(&mut c);
+        self.command = c;
+        self.pending = true;
+    }
+
+    /// Stand still with the fork held at the step's set-point.
+    fn stand(&mut self, now_ns: u64) {
+        let fork = self
+            .current
+            .map(|s| s.fork_m)
+            .filter(|f| f.is_finite())
+            .or(self
+                .command
+                .fork_m
+                .is_finite()
+                .then_some(self.command.fork_m));
+        match fork {
+            Some(h) => self.issue(now_ns, ActionMode::Fork, |c| c.fork_m = h),
+            None => self.issue(now_ns, ActionMode::Idle, |_| {}),
+        }
+    }
+
+    /// The action status for the running command, if it has answered.
+    fn status<'a>(&self, inp: &Inputs<'a>) -> Option<&'a ActionStatus> {
+        inp.action
+            .filter(|s| s.command_seq == self.command.seq && !self.pending)
+    }
+
+    pub fn tick(&mut self, inp: &Inputs) -> Output {
+        let before = self.transitions;
+        if inp.pose.is_some() {
+            self.last_pose = inp.pose;
+        }
+        self.on_operator(inp);
+        if let Some(plan) = inp.plan.filter(|p| p.revision != self.revision) {
+            self.on_plan(plan, inp.now_ns);
+        }
+        if self.hold(inp) {
+            // Fault or Paused: nothing moves.
+        } else if is_active(self.state) {
+            self.run(inp);
+        }
+        let command = std::mem::take(&mut self.pending).then_some(self.command);
+        Output {
+            command,
+            transition: self.transitions != before,
+        }
+    }
+
+    fn on_operator(&mut self, inp: &Inputs) {
+        let Some(o) = inp.operator.filter(|o| o.seq != self.operator_seq) else {
+            return;
+        };
+        self.operator_seq = o.seq;
+        if o.reset {
+            tracing::info!("operator: reset");
+            self.reset_pressed = true;
+        }
+        if o.pause {
+            tracing::info!("operator: pause");
+            self.paused_by_operator = true;
+        }
+        if o.resume {
+            tracing::info!("operator: resume");
+            self.paused_by_operator = false;
+        }
+    }
+
+    fn on_plan(&mut self, plan: &Plan, now_ns: u64) {
+        self.revision = plan.revision;
+        let held = matches!(self.state, SeqState::Fault | SeqState::Paused);
+        match PlanStatus::from_u8(plan.status) {
+            PlanStatus::Active => {
+                let same_task = plan.task_id == self.task_id;
+                self.plan = Some(*plan);
+                self.task_id = plan.task_id;
+                self.step_index = usize::from(plan.resume_step);
+                self.extra.clear();
+                self.waiting_replan = false;
+                if !same_task {
+                    self.engage_attempts = 0;
+                    self.engage_goal = None;
+                }
+                let why = if same_task {
+                    format!("plan revision {} (replanned)", plan.revision)
+                } else {
+                    format!(
+                        "task {}: {} from {} to {}",
+                        plan.task_id,
+                        shared::msg::text(&plan.pallet),
+                        shared::msg::text(&plan.from),
+                        shared::msg::text(&plan.to)
+                    )
+                };
+                if held {
+                    self.current = self.step_at(self.step_index);
+                    self.via_index = self.first_via();
+                    self.reason = why;
+                } else {
+                    self.start_step(now_ns, true, why);
+                }
+            }
+            status => {
+                self.plan = None;
+                self.current = None;
+                self.extra.clear();
+                let (next, why) = match status {
+                    PlanStatus::Cancelled => (SeqState::Idle, "the task was cancelled".to_string()),
+                    PlanStatus::Done => (SeqState::Done, "every task is done".to_string()),
+                    PlanStatus::Failed => (
+                        SeqState::Failed,
+                        format!("the plan failed: {}", shared::msg::text(&plan.reason)),
+                    ),
+                    _ => (SeqState::Idle, "no task".to_string()),
+                };
+                if !held {
+                    self.stand(now_ns);
+                    self.go(next, why);
+                }
+            }
+        }
+    }
+
+    fn step_at(&self, i: usize) -> Option<PlanStep> {
+        self.plan.as_ref().and_then(|p| p.steps().get(i).copied())
+    }
+
+    /// The first via point to aim at: the first is where the vehicle stood
+    /// when the travel was planned.
+    fn first_via(&self) -> usize {
+        match &self.current {
+            Some(s) if s.via_count > 1 && s.via_node[0] == NOT_A_NODE => 1,
+            _ => 0,
+        }
+    }
+
+    /// Start the next step: the recovery steps first, then the plan's.
+    /// `fresh` starts it from its beginning; otherwise it resumes (after a
+    /// fault or a pause) with what it had found out (via point, pallet pose).
+    fn start_step(&mut self, now_ns: u64, fresh: bool, why: String) {
+        if fresh {
+            self.current = match self.extra.front() {
+                Some(s) => Some(*s),
+                None => self.step_at(self.step_index),
+            };
+            self.via_index = self.first_via();
+            self.step_started_ns = now_ns;
+            if self
+                .current
+                .is_some_and(|s| StepKind::from_u8(s.kind) == StepKind::Engage)
+            {
+                self.engage_goal = None;
+            }
+        }
+        let Some(step) = self.current else {
+            self.tasks_completed += 1;
+            self.plan = None;
+            self.stand(now_ns);
+            self.go(SeqState::Idle, format!("task {} completed", self.task_id));
+            return;
+        };
+        let kind = StepKind::from_u8(step.kind);
+        let label = format!("{why}; step {} {}", self.step_index, kind.label());
+        match kind {
+            StepKind::Travel => {
+                self.stand(now_ns);
+                self.go(SeqState::Planning, label);
+            }
+            StepKind::Engage => match self.engage_goal {
+                Some((goal, fork)) => self.engage(now_ns, goal, fork, label),
+                None => {
+                    self.samples.clear();
+                    self.measure_started_ns = now_ns;
+                    self.stand(now_ns);
+                    self.go(SeqState::Measuring, label);
+                }
+            },
+            StepKind::Lift | StepKind::Lower => {
+                let h = step.fork_m;
+                self.issue(now_ns, ActionMode::Fork, |c| c.fork_m = h);
+                let next = if kind == StepKind::Lift {
+                    SeqState::ForkUp
+                } else {
+                    SeqState::ForkDown
+                };
+                self.go(next, label);
+            }
+            StepKind::Retreat | StepKind::Place => {
+                let v = self.p.v_dock_mps;
+                self.issue(now_ns, ActionMode::Configuration, |c| {
+                    (c.goal_x_m, c.goal_y_m, c.goal_theta_rad) =
+                        (step.goal_x_m, step.goal_y_m, step.goal_theta_rad);
+                    c.direction = step.direction;
+                    c.v_max_mps = v;
+                });
+                let next = if kind == StepKind::Retreat {
+                    SeqState::Retreating
+                } else {
+                    SeqState::Placing
+                };
+                self.go(next, label);
+            }
+            StepKind::None => {
+                self.next_step(now_ns, "an empty step".into());
+            }
+        }
+    }
+
+    fn next_step(&mut self, now_ns: u64, why: String) {
+        if self.extra.pop_front().is_none() {
+            self.step_index += 1;
+        }
+        self.start_step(now_ns, true, why);
+    }
+
+    fn engage(&mut self, now_ns: u64, goal: Pose2, fork: f64, why: String) {
+        let v = self.p.v_dock_mps;
+        self.issue(now_ns, ActionMode::Configuration, |c| {
+            (c.goal_x_m, c.goal_y_m, c.goal_theta_rad) = (goal.x, goal.y, goal.theta);
+            c.direction = direction::FORWARD;
+            c.v_max_mps = v;
+            c.fork_m = fork;
+        });
+        self.go(SeqState::Engaging, why);
+    }
+
+    fn fail(&mut self, now_ns: u64, why: String) {
+        tracing::error!("task {}: {why}", self.task_id);
+        self.stand(now_ns);
+        self.go(SeqState::Failed, why);
+    }
+
+    /// Fault and Paused. Returns whether the sequencer holds.
+    fn hold(&mut self, inp: &Inputs) -> bool {
+        let now = inp.now_ns;
+        let v = inp.vehicle;
+        let safety = v.is_some_and(|v| v.estop || v.bumpers != 0);
+        let tripped = v.is_some_and(|v| v.watchdog_tripped);
+        let armed = v.is_some_and(|v| v.ready && !v.estop && v.bumpers == 0);
+        let was_active = is_active(self.state);
+        // Enter.
+        if safety && self.fault != Some(FaultCause::Safety) {
+            let what = match v {
+                Some(v) if v.estop => "e-stop pressed".to_string(),
+                Some(v) => format!("bumper (status {:#04b})", v.bumpers),
+                None => String::new(),
+            };
+            self.reset_pressed = false;
+            self.enter_hold(now, SeqState::Fault, format!("{what}: held until reset"));
+            self.fault = Some(FaultCause::Safety);
+        } else if tripped && self.fault.is_none() && (was_active || self.state == SeqState::Paused)
+        {
+            self.enter_hold(
+                now,
+                SeqState::Fault,
+                "PLC tripped: held until it is armed".into(),
+            );
+            self.fault = Some(FaultCause::Trip);
+        }
+        let pause = self.paused_by_operator || inp.safe_stop.is_some();
+        if self.fault.is_none() && pause && self.state != SeqState::Paused {
+            let why = match inp.safe_stop {
+                Some(r) => format!("safe stop: {r}"),
+                None => "paused by the operator".into(),
+            };
+            if was_active || self.current.is_some() {
+                self.enter_hold(now, SeqState::Paused, why);
+            }
+        }
+        // Leave.
+        match (self.state, self.fault) {
+            (SeqState::Fault, Some(FaultCause::Safety)) => {
+                if self.reset_pressed && armed {
+                    self.reset_pressed = false;
+                    self.fault = None;
+                    self.release(now, "reset by the operator".into());
+                }
+            }
+            (SeqState::Fault, Some(FaultCause::Trip)) => {
+                if armed && !tripped {
+                    self.fault = None;
+                    self.release(now, "the PLC is armed again".into());
+                }
+            }
+            (SeqState::Paused, _) if !pause => {
+                self.release(now, "resumed".into());
+            }
+            _ => {}
+        }
+        matches!(self.state, SeqState::Fault | SeqState::Paused)
+    }
+
+    fn enter_hold(&mut self, now_ns: u64, state: SeqState, why: String) {
+        self.stand(now_ns);
+        self.go(state, why);
+    }
+
+    fn release(&mut self, now_ns: u64, why: String) {
+        if self.current.is_some() {
+            self.start_step(now_ns, false, why);
+        } else {
+            self.go(SeqState::Idle, why);
+        }
+    }
+
+    fn run(&mut self, inp: &Inputs) {
+        let now = inp.now_ns;
+        let Some(step) = self.current else {
+            return;
+        };
+        if now.saturating_sub(self.step_started_ns) as f64 * 1e-9 > self.p.step_timeout_s {
+            let kind = StepKind::from_u8(step.kind).label();
+            self.fail(now, format!("step {} ({kind}) timed out", self.step_index));
+            return;
+        }
+        let st = self.status(inp);
+        if let Some(s) = st {
+            self.distance_left_m = s.distance_m;
+        }
+        match self.state {
+            SeqState::Planning
+            | SeqState::PathTracking
+            | SeqState::CollisionAvoidance
+            | SeqState::ConfigurationControl => self.travel(inp, &step, st),
+            SeqState::Measuring => self.measure(inp, &step),
+            SeqState::Engaging | SeqState::Retreating | SeqState::Placing => {
+                if st.is_some_and(|s| s.reached) {
+                    let what = self.state.label();
+                    self.next_step(now, format!("{what}: goal reached"));
+                }
+            }
+            SeqState::ForkUp | SeqState::ForkDown => {
+                if st.is_some_and(|s| s.reached) {
+                    self.fork_done(inp, &step);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn fork_done(&mut self, inp: &Inputs, step: &PlanStep) {
+        let now = inp.now_ns;
+        let loaded = inp.vehicle.is_some_and(|v| v.loaded);
+        match (step.loaded_after, loaded) {
+            (true, false) => {
+                // The tines missed the pockets: the load sensor sees nothing.
+                self.missed_engagements += 1;
+                let engage_index = self.step_index.saturating_sub(1);
+                let is_engage = self
+                    .step_at(engage_index)
+                    .is_some_and(|s| StepKind::from_u8(s.kind) == StepKind::Engage);
+                let approach = self.step_at(engage_index.saturating_sub(1));
+                if !is_engage || self.missed_engagements > self.p.engage_retries {
+                    self.fail(
+                        now,
+                        format!(
+                            "the fork carries nothing after {} engagement(s)",
+                            self.engage_attempts
+                        ),
+                    );
+                    return;
+                }
+                let engage = self.step_at(engage_index).unwrap_or_default();
+                let back = PlanStep {
+                    kind: StepKind::Retreat as u8,
+                    direction: direction::BACKWARD,
+                    fork_m: engage.fork_m,
+                    ..approach.unwrap_or_default()
+                };
+                let lower = PlanStep {
+                    kind: StepKind::Lower as u8,
+                    fork_m: engage.fork_m,
+                    loaded_after: false,
+                    ..Default::default()
+                };
+                self.extra = VecDeque::from([lower, back]);
+                self.step_index = engage_index;
+                self.engage_goal = None;
+                tracing::warn!("missed engagement: backing out to measure again");
+                self.start_step(now, true, "missed engagement: no load on the fork".into());
+            }
+            (false, true) if StepKind::from_u8(step.kind) == StepKind::Lower => {
+                self.fail(now, "the load did not come off the fork".into());
+            }
+            _ => {
+                let what = self.state.label();
+                self.next_step(now, format!("{what}: fork at {:.3} m", step.fork_m));
+            }
+        }
+    }
+
+    fn measure(&mut self, inp: &Inputs, step: &PlanStep) {
+        let now = inp.now_ns;
+        if let Some(p) = inp.pallet.filter(|p| {
+            p.valid && p.tag_id == step.tag_id && p.frame_stamp_ns > self.measure_started_ns
+        }) {
+            if self
+                .samples
+                .last()
+                .is_none_or(|l| l.frame_stamp_ns != p.frame_stamp_ns)
+            {
+                // Where the plan expects the face: the engaged pose, forward.
+                let expected = Pose2::new(step.goal_x_m, step.goal_y_m, step.goal_theta_rad)
+                    .compose(self.geometry.front_m + self.p.engage_gap_m, 0.0, 0.0);
+                let off = (p.x_m - expected.x).hypot(p.y_m - expected.y);
+                if off > 0.5 {
+                    tracing::warn!(
+                        "pallet seen {off:.2} m from where the plan expects it: ignored"
+                    );
+                } else {
+                    self.samples.push(*p);
+                }
+            }
+        }
+        if self.samples.len() >= self.p.camera_samples as usize {
+            let n = self.samples.len() as f64;
+            let (mut x, mut y, mut z, mut s, mut c) = (0.0, 0.0, 0.0, 0.0, 0.0);
+            for p in &self.samples {
+                x += p.x_m / n;
+                y += p.y_m / n;
+                z += p.z_m / n;
+                s += p.theta_rad.sin();
+                c += p.theta_rad.cos();
+            }
+            let face = Pose2::new(x, y, wrap(s.atan2(c)));
+            let goal = face.compose(-(self.geometry.front_m + self.p.engage_gap_m), 0.0, 0.0);
+            let fork = z + self.p.engage_height_m;
+            self.engage_goal = Some((goal, fork));
+            self.engage_attempts += 1;
+            let why = format!(
+                "pallet at ({:.3}, {:.3}, {:.1} deg, z {:.3}) from {} frames",
+                face.x,
+                face.y,
+                face.theta.to_degrees(),
+                z,
+                self.samples.len()
+            );
+            self.engage(now, goal, fork, why);
+        } else if now.saturating_sub(self.measure_started_ns) as f64 * 1e-9
+            > self.p.camera_timeout_s
+        {
+            self.fail(now, "the camera did not see the pallet".into());
+        }
+    }
+
+    fn via(step: &PlanStep, i: usize) -> (f64, f64) {
+        let i = i.min(usize::from(step.via_count).saturating_sub(1));
+        (step.via_x_m[i], step.via_y_m[i])
+    }
+
+    fn last_via(step: &PlanStep) -> usize {
+        usize::from(step.via_count).saturating_sub(1)
+    }
+
+    /// Path tracking from the vehicle through the via points still ahead.
+    fn path_from_here(&mut self, now_ns: u64, step: &PlanStep) {
+        let Some(pose) = self.last_pose else {
+            return;
+        };
+        let base = self.via_index.min(Self::last_via(step));
+        self.path_base = base;
+        let n = (usize::from(step.via_count) - base).min(MAX_VIA_POINTS - 1);
+        self.issue(now_ns, ActionMode::Path, |c| {
+            c.direction = step.direction;
+            c.via_count = (n + 1) as u16;
+            c.via_x_m[0] = pose.x;
+            c.via_y_m[0] = pose.y;
+            for k in 0..n {
+                c.via_x_m[k + 1] = step.via_x_m[base + k];
+                c.via_y_m[k + 1] = step.via_y_m[base + k];
+            }
+        });
+    }
+
+    fn avoid_to_next(&mut self, now_ns: u64, step: &PlanStep) {
+        let (x, y) = Self::via(step, self.via_index);
+        let from = Self::via(step, self.via_index.saturating_sub(1));
+        let heading = (y - from.1).atan2(x - from.0);
+        self.issue(now_ns, ActionMode::Avoid, |c| {
+            (c.goal_x_m, c.goal_y_m, c.goal_theta_rad) = (x, y, heading);
+        });
+    }
+
+    fn travel(&mut self, inp: &Inputs, step: &PlanStep, st: Option<&ActionStatus>) {
+        let now = inp.now_ns;
+        let last = Self::last_via(step);
+        let ob = st.is_some_and(|s| s.ob);
+        let mut e = Events {
+            ob,
+            ..Default::default()
+        };
+        match self.state {
+            SeqState::Planning => {
+                if self.waiting_replan || self.last_pose.is_none() {
+                    return;
+                }
+            }
+            SeqState::PathTracking => {
+                let Some(s) = st else { return };
+                let next = (self.path_base + usize::from(s.next_via)).saturating_sub(1);
+                e.vp = next > self.via_index;
+                if e.vp {
+                    self.via_index = next.min(last);
+                }
+                e.fvp = s.fvp;
+            }
+            SeqState::CollisionAvoidance => {
+                let reached = st.is_some_and(|s| s.vp);
+                e.fvp = reached && self.via_index >= last;
+                e.vp = reached && !e.fvp;
+                e.to = now.saturating_sub(self.avoid_started_ns) as f64 * 1e-9
+                    > self.p.avoid_timeout_s;
+            }
+            SeqState::ConfigurationControl => {
+                if st.is_some_and(|s| s.reached) {
+                    self.next_step(now, "the goal configuration is reached".into());
+                }
+                return;
+            }
+            _ => return,
+        }
+        self.events = e;
+        let from = self.state;
+        let Some(f7) = fig7(from) else { return };
+        let (next, fx) = fsm::step(f7, e);
+        let next = from_fig7(next);
+        let cause = format!(
+            "FVP {} VP {} TO {} OB {}",
+            u8::from(e.fvp),
+            u8::from(e.vp),
+            u8::from(e.to),
+            u8::from(e.ob)
+        );
+        match next {
+            SeqState::PathTracking if from != SeqState::PathTracking => {
+                if from == SeqState::CollisionAvoidance && fx.next_via_point {
+                    self.via_index = (self.via_index + 1).min(last);
+                }
+                self.path_from_here(now, step);
+                self.go(next, cause);
+            }
+            SeqState::CollisionAvoidance => {
+                if from == SeqState::CollisionAvoidance && fx.next_via_point {
+                    self.via_index = (self.via_index + 1).min(last);
+                }
+                if from != next || fx.next_via_point {
+                    self.avoid_to_next(now, step);
+                }
+                if fx.start_timer || from != next {
+                    self.avoid_started_ns = now;
+                }
+                self.go(next, cause);
+            }
+            SeqState::ConfigurationControl => {
+                let goal = (step.goal_x_m, step.goal_y_m, step.goal_theta_rad);
+                self.issue(now, ActionMode::Configuration, |c| {
+                    (c.goal_x_m, c.goal_y_m, c.goal_theta_rad) = goal;
+                    c.direction = direction::AUTO;
+                });
+                self.go(next, cause);
+            }
+            SeqState::Planning if fx.replan => {
+                let node = |i: usize| step.via_node[i.min(MAX_VIA_POINTS - 1)];
+                self.failed = (node(self.via_index.saturating_sub(1)), node(self.via_index));
+                self.replan_requests += 1;
+                self.waiting_replan = true;
+                self.stand(now);
+                self.go(
+                    next,
+                    format!("{cause}: collision avoidance timed out, replanning"),
+                );
+            }
+            _ => {
+                if let (SeqState::PathTracking, Some(pose)) = (next, self.last_pose) {
+                    let (x, y) = Self::via(step, self.via_index);
+                    let mut d = (x - pose.x).hypot(y - pose.y);
+                    for i in self.via_index..last {
+                        let (a, b) = (Self::via(step, i), Self::via(step, i + 1));
+                        d += (b.0 - a.0).hypot(b.1 - a.1);
+                    }
+                    self.distance_left_m = d;
+                }
+            }
+        }
+    }
+
+    /// sequencer/state as of now.
+    pub fn message(&self, now_ns: u64, seq: u64) -> SequencerState {
+        let mut m = SequencerState {
+            stamp_ns: now_ns,
+            seq,
+            transitions: self.transitions,
+            state: self.state as u8,
+            previous: self.previous as u8,
+            fvp: self.events.fvp,
+            vp: self.events.vp,
+            to: self.events.to,
+            ob: self.events.ob,
+            task_id: self.task_id,
+            plan_revision: self.revision,
+            step_index: self.step_index.min(255) as u8,
+            step_kind: self.current.map_or(0, |s| s.kind),
+            via_index: self.via_index as u16,
+            replan_requests: self.replan_requests,
+            failed_from: self.failed.0,
+            failed_to: self.failed.1,
+            tasks_completed: self.tasks_completed,
+            engage_attempts: self.engage_attempts,
+            missed_engagements: self.missed_engagements,
+            distance_left_m: self.distance_left_m,
+            ..Default::default()
+        };
+        shared::msg::set_text(&mut m.reason, &self.reason);
+        m
+    }
+}
