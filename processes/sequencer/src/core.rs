@@ -97,15 +97,19 @@ pub struct Sequencer {
     operator_seq: u64,
     distance_left_m: f64,
     last_pose: Option<Pose2>,
+    /// sequencer/state of each transition since the last tick's output.
+    emitted: Vec<SequencerState>,
+    now_ns: u64,
 }
 
 /// What a tick decided.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Output {
     /// A new action command to publish.
     pub command: Option<ActionCommand>,
-    /// The state changed (publish sequencer/state now).
-    pub transition: bool,
+    /// sequencer/state of every transition of this tick, in order (each to be
+    /// published: the `seq` is left to the publisher).
+    pub transitions: Vec<SequencerState>,
 }
 
 fn is_active(s: SeqState) -> bool {
@@ -171,6 +175,8 @@ impl Sequencer {
             operator_seq: 0,
             distance_left_m: 0.0,
             last_pose: None,
+            emitted: Vec::new(),
+            now_ns: 0,
         }
     }
 
@@ -190,8 +196,12 @@ impl Sequencer {
             self.previous = self.state;
             self.state = next;
             self.transitions += 1;
+            self.reason = reason;
+            let m = self.message(self.now_ns, 0);
+            self.emitted.push(m);
+        } else {
+            self.reason = reason;
         }
-        self.reason = reason;
     }
 
     fn issue(&mut self, now_ns: u64, mode: ActionMode, f: impl FnOnce(&mut ActionCommand)) {
@@ -234,7 +244,7 @@ impl Sequencer {
     }
 
     pub fn tick(&mut self, inp: &Inputs) -> Output {
-        let before = self.transitions;
+        self.now_ns = inp.now_ns;
         if inp.pose.is_some() {
             self.last_pose = inp.pose;
         }
@@ -250,7 +260,7 @@ impl Sequencer {
         let command = std::mem::take(&mut self.pending).then_some(self.command);
         Output {
             command,
-            transition: self.transitions != before,
+            transitions: std::mem::take(&mut self.emitted),
         }
     }
 
@@ -476,18 +486,14 @@ impl Sequencer {
         }
         // Leave.
         match (self.state, self.fault) {
-            (SeqState::Fault, Some(FaultCause::Safety)) => {
-                if self.reset_pressed && armed {
-                    self.reset_pressed = false;
-                    self.fault = None;
-                    self.release(now, "reset by the operator".into());
-                }
+            (SeqState::Fault, Some(FaultCause::Safety)) if self.reset_pressed && armed => {
+                self.reset_pressed = false;
+                self.fault = None;
+                self.release(now, "reset by the operator".into());
             }
-            (SeqState::Fault, Some(FaultCause::Trip)) => {
-                if armed && !tripped {
-                    self.fault = None;
-                    self.release(now, "the PLC is armed again".into());
-                }
+            (SeqState::Fault, Some(FaultCause::Trip)) if armed && !tripped => {
+                self.fault = None;
+                self.release(now, "the PLC is armed again".into());
             }
             (SeqState::Paused, _) if !pause => {
                 self.release(now, "resumed".into());
@@ -530,16 +536,14 @@ impl Sequencer {
             | SeqState::CollisionAvoidance
             | SeqState::ConfigurationControl => self.travel(inp, &step, st),
             SeqState::Measuring => self.measure(inp, &step),
-            SeqState::Engaging | SeqState::Retreating | SeqState::Placing => {
-                if st.is_some_and(|s| s.reached) {
-                    let what = self.state.label();
-                    self.next_step(now, format!("{what}: goal reached"));
-                }
+            SeqState::Engaging | SeqState::Retreating | SeqState::Placing
+                if st.is_some_and(|s| s.reached) =>
+            {
+                let what = self.state.label();
+                self.next_step(now, format!("{what}: goal reached"));
             }
-            SeqState::ForkUp | SeqState::ForkDown => {
-                if st.is_some_and(|s| s.reached) {
-                    self.fork_done(inp, &step);
-                }
+            SeqState::ForkUp | SeqState::ForkDown if st.is_some_and(|s| s.reached) => {
+                self.fork_done(inp, &step);
             }
             _ => {}
         }
@@ -598,25 +602,27 @@ impl Sequencer {
 
     fn measure(&mut self, inp: &Inputs, step: &PlanStep) {
         let now = inp.now_ns;
-        if let Some(p) = inp.pallet.filter(|p| {
-            p.valid && p.tag_id == step.tag_id && p.frame_stamp_ns > self.measure_started_ns
-        }) {
-            if self
-                .samples
-                .last()
-                .is_none_or(|l| l.frame_stamp_ns != p.frame_stamp_ns)
-            {
-                // Where the plan expects the face: the engaged pose, forward.
-                let expected = Pose2::new(step.goal_x_m, step.goal_y_m, step.goal_theta_rad)
-                    .compose(self.geometry.front_m + self.p.engage_gap_m, 0.0, 0.0);
-                let off = (p.x_m - expected.x).hypot(p.y_m - expected.y);
-                if off > 0.5 {
-                    tracing::warn!(
-                        "pallet seen {off:.2} m from where the plan expects it: ignored"
-                    );
-                } else {
-                    self.samples.push(*p);
-                }
+        let fresh = inp.pallet.filter(|p| {
+            p.valid
+                && p.tag_id == step.tag_id
+                && p.frame_stamp_ns > self.measure_started_ns
+                && self
+                    .samples
+                    .last()
+                    .is_none_or(|l| l.frame_stamp_ns != p.frame_stamp_ns)
+        });
+        if let Some(p) = fresh {
+            // Where the plan expects the face: the engaged pose, forward.
+            let expected = Pose2::new(step.goal_x_m, step.goal_y_m, step.goal_theta_rad).compose(
+                self.geometry.front_m + self.p.engage_gap_m,
+                0.0,
+                0.0,
+            );
+            let off = (p.x_m - expected.x).hypot(p.y_m - expected.y);
+            if off > 0.5 {
+                tracing::warn!("pallet seen {off:.2} m from where the plan expects it: ignored");
+            } else {
+                self.samples.push(*p);
             }
         }
         if self.samples.len() >= self.p.camera_samples as usize {
@@ -819,5 +825,373 @@ impl Sequencer {
         };
         shared::msg::set_text(&mut m.reason, &self.reason);
         m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::msg::{MAX_STEPS, Plan};
+
+    const S: u64 = 1_000_000_000;
+
+    fn params() -> MissionParams {
+        MissionParams {
+            avoid_timeout_s: 10.0,
+            camera_samples: 2,
+            ..Default::default()
+        }
+    }
+
+    fn seq() -> Sequencer {
+        Sequencer::new(params(), Geometry { front_m: 0.35 })
+    }
+
+    fn travel(points: &[(Option<u16>, f64, f64)], goal: (f64, f64, f64)) -> PlanStep {
+        let mut s = PlanStep {
+            kind: StepKind::Travel as u8,
+            direction: direction::FORWARD,
+            via_count: points.len() as u16,
+            goal_x_m: goal.0,
+            goal_y_m: goal.1,
+            goal_theta_rad: goal.2,
+            fork_m: 0.05,
+            ..Default::default()
+        };
+        for (i, (n, x, y)) in points.iter().enumerate() {
+            s.via_node[i] = n.unwrap_or(NOT_A_NODE);
+            (s.via_x_m[i], s.via_y_m[i]) = (*x, *y);
+        }
+        s
+    }
+
+    fn plan(revision: u32, task_id: u32, steps: &[PlanStep]) -> Plan {
+        let mut p = Plan {
+            revision,
+            task_id,
+            status: PlanStatus::Active as u8,
+            step_count: steps.len() as u8,
+            ..Default::default()
+        };
+        p.steps[..steps.len()].copy_from_slice(steps);
+        assert!(steps.len() <= MAX_STEPS);
+        p
+    }
+
+    /// Home (0, 0) -> a(5, 0) -> b(10, 0) -> approach (12, 0).
+    fn straight() -> PlanStep {
+        travel(
+            &[
+                (None, 0.0, 0.0),
+                (Some(0), 5.0, 0.0),
+                (Some(1), 10.0, 0.0),
+                (None, 12.0, 0.0),
+            ],
+            (12.0, 0.0, 0.0),
+        )
+    }
+
+    fn armed() -> VehicleState {
+        VehicleState {
+            ready: true,
+            ..Default::default()
+        }
+    }
+
+    fn status(cmd: &ActionCommand, f: impl FnOnce(&mut ActionStatus)) -> ActionStatus {
+        let mut s = ActionStatus {
+            command_seq: cmd.seq,
+            mode: cmd.mode,
+            ..Default::default()
+        };
+        f(&mut s);
+        s
+    }
+
+    struct Run {
+        sq: Sequencer,
+        now: u64,
+        cmd: ActionCommand,
+        plan: Plan,
+        vehicle: VehicleState,
+        pallet: Option<Pallet>,
+        operator: Option<OperatorCommand>,
+    }
+
+    impl Run {
+        fn new(plan: Plan) -> Self {
+            Self {
+                sq: seq(),
+                now: S,
+                cmd: ActionCommand::default(),
+                plan,
+                vehicle: armed(),
+                pallet: None,
+                operator: None,
+            }
+        }
+
+        /// One tick 50 ms later, with this action status (or none).
+        fn tick(&mut self, st: Option<ActionStatus>) -> Output {
+            self.now += S / 20;
+            let out = self.sq.tick(&Inputs {
+                now_ns: self.now,
+                plan: Some(&self.plan),
+                action: st.as_ref(),
+                vehicle: Some(&self.vehicle),
+                pose: Some(Pose2::new(1.0, 0.0, 0.0)),
+                pallet: self.pallet.as_ref(),
+                operator: self.operator.as_ref(),
+                safe_stop: None,
+            });
+            if let Some(c) = out.command {
+                self.cmd = c;
+            }
+            out
+        }
+
+        fn answer(&mut self, f: impl FnOnce(&mut ActionStatus)) -> Output {
+            let st = status(&self.cmd, f);
+            self.tick(Some(st))
+        }
+
+        fn mode(&self) -> ActionMode {
+            ActionMode::from_u8(self.cmd.mode)
+        }
+    }
+
+    #[test]
+    fn a_travel_runs_figure_7_over_the_action_modules() {
+        let mut r = Run::new(plan(1, 1, &[straight()]));
+        // Planning, and at once path tracking (FVP 0, OB 0): both published.
+        let out = r.tick(None);
+        let states: Vec<_> = out
+            .transitions
+            .iter()
+            .map(|t| SeqState::from_u8(t.state))
+            .collect();
+        assert_eq!(states, [SeqState::Planning, SeqState::PathTracking]);
+        // Path tracking from where the vehicle is through the via points ahead.
+        assert_eq!(r.mode(), ActionMode::Path);
+        assert_eq!(r.cmd.via_count, 4);
+        assert_eq!((r.cmd.via_x_m[0], r.cmd.via_x_m[1]), (1.0, 5.0));
+        // VP: the tracker is past a (its next point is b, polyline index 2).
+        r.answer(|s| s.next_via = 2);
+        assert_eq!(r.sq.via_index, 2);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        // OB: collision avoidance to the next via point, b.
+        r.answer(|s| {
+            s.next_via = 2;
+            s.ob = true;
+        });
+        assert_eq!(r.sq.state(), SeqState::CollisionAvoidance);
+        assert_eq!(r.mode(), ActionMode::Avoid);
+        assert_eq!((r.cmd.goal_x_m, r.cmd.goal_y_m), (10.0, 0.0));
+        // VP with the way clear: path tracking again from b's successor.
+        r.answer(|s| s.vp = true);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        assert_eq!(r.mode(), ActionMode::Path);
+        assert_eq!((r.cmd.via_count, r.cmd.via_x_m[1]), (2, 12.0));
+        // FVP: configuration control into the goal configuration.
+        r.answer(|s| s.fvp = true);
+        assert_eq!(r.sq.state(), SeqState::ConfigurationControl);
+        assert_eq!(r.mode(), ActionMode::Configuration);
+        assert_eq!(r.cmd.goal_x_m, 12.0);
+        // Reached: the plan has no more steps, the task is done.
+        r.answer(|s| s.reached = true);
+        assert_eq!(r.sq.state(), SeqState::Idle);
+        assert_eq!(r.sq.message(0, 0).tasks_completed, 1);
+    }
+
+    #[test]
+    fn a_timeout_in_collision_avoidance_asks_for_a_replan_without_the_edge() {
+        let mut r = Run::new(plan(1, 1, &[straight()]));
+        r.tick(None);
+        r.tick(None);
+        r.answer(|s| {
+            s.next_via = 2;
+            s.ob = true;
+        });
+        assert_eq!(r.sq.state(), SeqState::CollisionAvoidance);
+        for _ in 0..190 {
+            r.answer(|s| s.ob = true);
+        }
+        assert_eq!(
+            r.sq.state(),
+            SeqState::CollisionAvoidance,
+            "before the timer"
+        );
+        for _ in 0..20 {
+            r.answer(|s| s.ob = true);
+        }
+        assert_eq!(r.sq.state(), SeqState::Planning);
+        let m = r.sq.message(0, 0);
+        assert_eq!((m.replan_requests, m.failed_from, m.failed_to), (1, 0, 1));
+        assert!(m.to);
+        // The vehicle stands while it waits for the new plan.
+        assert_eq!(r.mode(), ActionMode::Fork);
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::Planning);
+        // The new revision: a detour from a, resumed at the same step.
+        let detour = travel(
+            &[
+                (None, 7.0, 0.0),
+                (Some(0), 5.0, 0.0),
+                (Some(4), 5.0, 5.0),
+                (None, 12.0, 0.0),
+            ],
+            (12.0, 0.0, 0.0),
+        );
+        r.plan = plan(2, 1, &[detour]);
+        r.tick(None);
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        assert_eq!((r.cmd.via_x_m[1], r.cmd.via_y_m[2]), (5.0, 5.0));
+    }
+
+    fn pick_plan() -> Plan {
+        let approach = straight();
+        let engage = PlanStep {
+            kind: StepKind::Engage as u8,
+            direction: direction::FORWARD,
+            goal_x_m: 14.13,
+            fork_m: 0.045,
+            tag_id: 1,
+            ..Default::default()
+        };
+        let lift = PlanStep {
+            kind: StepKind::Lift as u8,
+            fork_m: 0.145,
+            loaded_after: true,
+            ..Default::default()
+        };
+        plan(1, 1, &[approach, engage, lift])
+    }
+
+    #[test]
+    fn a_missed_engagement_is_seen_by_the_load_sensor_and_retried() {
+        let mut r = Run::new(pick_plan());
+        r.tick(None);
+        r.tick(None);
+        r.answer(|s| s.fvp = true);
+        r.answer(|s| s.reached = true);
+        assert_eq!(r.sq.state(), SeqState::Measuring);
+        assert_eq!(r.mode(), ActionMode::Fork);
+        // Two frames of the tag (the face 0.37 m ahead of the engaged pose).
+        for k in 1..=2u64 {
+            r.pallet = Some(Pallet {
+                valid: true,
+                tag_id: 1,
+                frame_stamp_ns: r.now + k,
+                x_m: 14.5 + 0.01 * k as f64,
+                y_m: 0.02,
+                theta_rad: 0.01,
+                z_m: 0.0,
+                ..Default::default()
+            });
+            r.tick(None);
+        }
+        assert_eq!(r.sq.state(), SeqState::Engaging);
+        assert_eq!(r.mode(), ActionMode::Configuration);
+        assert!(
+            (r.cmd.goal_x_m - (14.515 - 0.37)).abs() < 1e-3,
+            "{}",
+            r.cmd.goal_x_m
+        );
+        let face = Pose2::new(14.515, 0.02, 0.01);
+        let goal = face.compose(-0.37, 0.0, 0.0);
+        assert!((r.cmd.goal_y_m - goal.y).abs() < 1e-6);
+        assert!((r.cmd.fork_m - 0.045).abs() < 1e-9);
+        assert!(r.cmd.v_max_mps > 0.0 && r.cmd.v_max_mps < 0.8);
+        r.answer(|s| s.reached = true);
+        assert_eq!(r.sq.state(), SeqState::ForkUp);
+        assert!((r.cmd.fork_m - 0.145).abs() < 1e-9);
+        // The fork is up but carries nothing: back out and measure again.
+        r.answer(|s| s.reached = true);
+        assert_eq!(r.sq.state(), SeqState::ForkDown);
+        assert_eq!(r.sq.message(0, 0).missed_engagements, 1);
+        r.answer(|s| s.reached = true);
+        assert_eq!(r.sq.state(), SeqState::Retreating);
+        assert_eq!(r.cmd.direction, direction::BACKWARD);
+        assert_eq!(r.cmd.goal_x_m, 12.0);
+        r.answer(|s| s.reached = true);
+        assert_eq!(r.sq.state(), SeqState::Measuring);
+        // This time the tines are in: the load sensor answers.
+        for k in 3..=4u64 {
+            let mut p = r.pallet.unwrap();
+            p.frame_stamp_ns = r.now + k;
+            r.pallet = Some(p);
+            r.tick(None);
+        }
+        assert_eq!(r.sq.state(), SeqState::Engaging);
+        r.answer(|s| s.reached = true);
+        r.vehicle.loaded = true;
+        r.answer(|s| s.reached = true);
+        assert_eq!(r.sq.state(), SeqState::Idle, "{}", r.sq.reason);
+        assert_eq!(r.sq.message(0, 0).tasks_completed, 1);
+    }
+
+    #[test]
+    fn an_estop_holds_until_the_operator_resets_then_the_step_resumes() {
+        let mut r = Run::new(plan(1, 1, &[straight()]));
+        r.tick(None);
+        r.tick(None);
+        r.answer(|s| s.next_via = 2);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        r.vehicle.estop = true;
+        r.vehicle.ready = false;
+        let out = r.answer(|s| s.next_via = 2);
+        assert_eq!(out.transitions.len(), 1);
+        assert_eq!(r.sq.state(), SeqState::Fault);
+        assert_eq!(r.mode(), ActionMode::Fork, "stands with the fork held");
+        // Released, but no reset yet: still held.
+        r.vehicle.estop = false;
+        for _ in 0..10 {
+            r.tick(None);
+        }
+        assert_eq!(r.sq.state(), SeqState::Fault);
+        r.operator = Some(OperatorCommand {
+            seq: 7,
+            reset: true,
+            ..Default::default()
+        });
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::Fault, "the PLC is not armed yet");
+        r.vehicle.ready = true;
+        r.tick(None);
+        // The travel goes on from the via point it had reached.
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        assert_eq!((r.cmd.via_count, r.cmd.via_x_m[1]), (3, 10.0));
+    }
+
+    #[test]
+    fn a_plc_trip_holds_until_the_plc_is_armed_again() {
+        let mut r = Run::new(plan(1, 1, &[straight()]));
+        r.tick(None);
+        r.tick(None);
+        r.vehicle.watchdog_tripped = true;
+        r.vehicle.ready = false;
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::Fault);
+        r.vehicle.watchdog_tripped = false;
+        r.vehicle.ready = true;
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+    }
+
+    #[test]
+    fn a_cancelled_plan_stops_the_vehicle() {
+        let mut r = Run::new(plan(1, 1, &[straight()]));
+        r.tick(None);
+        r.tick(None);
+        assert_eq!(r.mode(), ActionMode::Path);
+        r.plan = Plan {
+            revision: 2,
+            status: PlanStatus::Cancelled as u8,
+            ..Default::default()
+        };
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::Idle);
+        assert_ne!(r.mode(), ActionMode::Path);
     }
 }

@@ -69,7 +69,14 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         if let Some(c) = out.command {
             commands.publish(c)?;
         }
-        if out.transition || now.saturating_sub(last_state_ns) >= STATE_EVERY_NS {
+        let periodic = now.saturating_sub(last_state_ns) >= STATE_EVERY_NS;
+        for mut t in out.transitions {
+            seq += 1;
+            t.seq = seq;
+            states.publish(t)?;
+            last_state_ns = now;
+        }
+        if periodic {
             seq += 1;
             last_state_ns = now;
             states.publish(core.message(now, seq))?;
