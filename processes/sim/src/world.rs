@@ -1,12 +1,26 @@
 //! The world the simulator ray-casts and collides against: the map's walls and
-//! racks (segments), static disks and scripted moving disks.
+//! racks (segments), static disks and scripted moving disks, and what mission
+//! events add while the sim runs (disks, walls).
+//!
+//! The added parts sit behind an RwLock that only an event writes. A device
+//! takes a [`View`] once per measurement (a URG revolution is 682 rays): the
+//! lock is read and the moving disks placed once, not once per ray.
 
 use shared::geometry::{Pose2, point_segment, ray_disk, ray_segment, segments_intersect};
 use shared::map::Map;
+use std::sync::{RwLock, RwLockReadGuard};
 
 pub struct World {
     pub map: Map,
     segments: Vec<[f64; 4]>,
+    live: RwLock<Live>,
+}
+
+/// What mission events added, keyed by the event's index.
+#[derive(Debug, Default)]
+struct Live {
+    disks: Vec<(usize, (f64, f64, f64))>,
+    segments: Vec<(usize, [f64; 4])>,
 }
 
 /// The vehicle body as a rectangle around O_b.
@@ -40,6 +54,41 @@ impl Outline {
         let (lx, ly) = pose.to_local(x, y);
         lx <= self.front_m && lx >= -self.rear_m && ly.abs() <= self.half_width_m
     }
+
+    /// Distance from the outline at `pose` to a disk (0 when they overlap).
+    pub fn distance_to_disk(&self, pose: &Pose2, (cx, cy, r): (f64, f64, f64)) -> f64 {
+        if self.contains(pose, cx, cy) {
+            return 0.0;
+        }
+        let d = self
+            .edges(pose)
+            .iter()
+            .map(|e| point_segment(cx, cy, e))
+            .fold(f64::INFINITY, f64::min);
+        (d - r).max(0.0)
+    }
+
+    /// Distance from the outline at `pose` to a segment (0 when they touch).
+    pub fn distance_to_segment(&self, pose: &Pose2, s: &[f64; 4]) -> f64 {
+        let edges = self.edges(pose);
+        let ends = [(s[0], s[1]), (s[2], s[3])];
+        if edges.iter().any(|e| segments_intersect(s, e))
+            || ends.iter().any(|&(x, y)| self.contains(pose, x, y))
+        {
+            return 0.0;
+        }
+        let from_corners = self.corners(pose).map(|(x, y)| point_segment(x, y, s));
+        let from_ends = ends.map(|(x, y)| {
+            edges
+                .iter()
+                .map(|e| point_segment(x, y, e))
+                .fold(f64::INFINITY, f64::min)
+        });
+        from_corners
+            .into_iter()
+            .chain(from_ends)
+            .fold(f64::INFINITY, f64::min)
+    }
 }
 
 /// Where the vehicle outline touches the world.
@@ -54,36 +103,109 @@ pub struct Contact {
 impl World {
     pub fn new(map: Map) -> Self {
         let segments = map.segments();
-        Self { map, segments }
+        Self {
+            map,
+            segments,
+            live: RwLock::default(),
+        }
     }
 
-    /// Every disk (static and moving) at time `t_s`.
-    pub fn disks(&self, t_s: f64) -> impl Iterator<Item = (f64, f64, f64)> + '_ {
+    fn live(&self) -> RwLockReadGuard<'_, Live> {
+        self.live.read().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn edit(&self, f: impl FnOnce(&mut Live)) {
+        f(&mut self.live.write().unwrap_or_else(|p| p.into_inner()));
+    }
+
+    /// Event `id` puts a disk into the world.
+    pub fn add_disk(&self, id: usize, disk: (f64, f64, f64)) {
+        self.edit(|l| l.disks.push((id, disk)));
+    }
+
+    /// Event `id` puts walls into the world.
+    pub fn add_segments(&self, id: usize, segments: &[[f64; 4]]) {
+        self.edit(|l| l.segments.extend(segments.iter().map(|s| (id, *s))));
+    }
+
+    /// What event `id` added leaves the world.
+    pub fn remove(&self, id: usize) {
+        self.edit(|l| {
+            l.disks.retain(|(i, _)| *i != id);
+            l.segments.retain(|(i, _)| *i != id);
+        });
+    }
+
+    /// The world at time `t_s`, for a run of queries. Hold it only while
+    /// querying: an event waits for it to add or remove.
+    pub fn view(&self, t_s: f64) -> View<'_> {
+        let live = self.live();
         let fixed = self.map.obstacles.iter().map(|d| (d.x_m, d.y_m, d.r_m));
-        let moving = self.map.moving.iter().map(move |m| {
+        let moving = self.map.moving.iter().map(|m| {
             let (x, y) = m.at(t_s);
             (x, y, m.r_m)
         });
-        fixed.chain(moving)
+        let added = live.disks.iter().map(|(_, d)| *d);
+        let disks = fixed.chain(moving).chain(added).collect();
+        View {
+            segments: &self.segments,
+            live,
+            disks,
+        }
     }
 
     /// Range along a ray, up to `max_m`.
     pub fn raycast(&self, ox: f64, oy: f64, angle: f64, max_m: f64, t_s: f64) -> Option<f64> {
+        self.view(t_s).raycast(ox, oy, angle, max_m)
+    }
+
+    /// Is the straight line between two points free of walls and disks?
+    pub fn line_of_sight(&self, a: (f64, f64), b: (f64, f64), t_s: f64) -> bool {
+        self.view(t_s).line_of_sight(a, b)
+    }
+
+    /// Contact between the outline at `pose` and the world.
+    pub fn contact(&self, outline: &Outline, pose: &Pose2, t_s: f64) -> Contact {
+        self.view(t_s).contact(outline, pose)
+    }
+}
+
+/// The world at one instant: every segment and disk, the added ones included.
+pub struct View<'a> {
+    segments: &'a [[f64; 4]],
+    live: RwLockReadGuard<'a, Live>,
+    disks: Vec<(f64, f64, f64)>,
+}
+
+impl View<'_> {
+    pub fn segments(&self) -> impl Iterator<Item = &[f64; 4]> + '_ {
+        let added = self.live.segments.iter().map(|(_, s)| s);
+        self.segments.iter().chain(added)
+    }
+
+    /// Every disk (static, moving where it is, added by an event).
+    pub fn disks(&self) -> &[(f64, f64, f64)] {
+        &self.disks
+    }
+
+    /// Range along a ray, up to `max_m`.
+    pub fn raycast(&self, ox: f64, oy: f64, angle: f64, max_m: f64) -> Option<f64> {
         let (dy, dx) = angle.sin_cos();
         let walls = self
-            .segments
-            .iter()
+            .segments()
             .filter_map(|s| ray_segment(ox, oy, dx, dy, s));
         let disks = self
-            .disks(t_s)
-            .filter_map(|(cx, cy, r)| ray_disk(ox, oy, dx, dy, cx, cy, r));
+            .disks
+            .iter()
+            .filter_map(|&(cx, cy, r)| ray_disk(ox, oy, dx, dy, cx, cy, r));
         walls
             .chain(disks)
             .filter(|d| *d <= max_m)
             .min_by(f64::total_cmp)
     }
 
-    /// Is the straight line between two points free of walls?
+    /// Is the straight line between two points free of walls and disks? (A
+    /// disk stands for a person or a stack of boxes: it hides a reflector.)
     pub fn line_of_sight(&self, a: (f64, f64), b: (f64, f64)) -> bool {
         let len = (b.0 - a.0).hypot(b.1 - a.1);
         if len < 1e-9 {
@@ -92,11 +214,15 @@ impl World {
         // Stop 5 cm short: a reflector is mounted on a wall.
         let f = (len - 0.05).max(0.0) / len;
         let seg = [a.0, a.1, a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1)];
-        !self.segments.iter().any(|s| segments_intersect(&seg, s))
+        !self.segments().any(|s| segments_intersect(&seg, s))
+            && !self
+                .disks
+                .iter()
+                .any(|&(cx, cy, r)| point_segment(cx, cy, &seg) < r)
     }
 
     /// Contact between the outline at `pose` and the world.
-    pub fn contact(&self, outline: &Outline, pose: &Pose2, t_s: f64) -> Contact {
+    pub fn contact(&self, outline: &Outline, pose: &Pose2) -> Contact {
         let edges = outline.edges(pose);
         let corners = outline.corners(pose);
         let mut front = false;
@@ -107,7 +233,7 @@ impl World {
             let (lx, _) = pose.to_local(x, y);
             if lx >= 0.0 { front = true } else { rear = true }
         };
-        for s in &self.segments {
+        for s in self.segments() {
             for e in &edges {
                 if let Some((x, y)) = intersection(s, e) {
                     mark(x, y);
@@ -125,7 +251,7 @@ impl World {
                 }
             }
         }
-        for (cx, cy, r) in self.disks(t_s) {
+        for &(cx, cy, r) in &self.disks {
             let d = edges
                 .iter()
                 .map(|e| point_segment(cx, cy, e))
@@ -207,5 +333,31 @@ obstacles = [{ x_m = 6.0, y_m = 2.0, r_m = 0.5 }]
         assert!(hit.front && !hit.rear, "{hit:?}");
         let back = w.contact(&BODY, &Pose2::new(1.2, 2.0, 0.0), 0.0);
         assert!(back.rear, "{back:?}");
+    }
+
+    #[test]
+    fn added_disks_and_walls_are_seen_until_removed() {
+        let w = world();
+        assert!((w.raycast(2.0, 1.0, 0.0, 20.0, 0.0).unwrap() - 8.0).abs() < 1e-9);
+        w.add_disk(3, (4.0, 1.0, 0.25));
+        assert!((w.raycast(2.0, 1.0, 0.0, 20.0, 0.0).unwrap() - 1.75).abs() < 1e-9);
+        assert!(!w.line_of_sight((2.0, 1.0), (10.0, 1.0), 0.0));
+        assert!(w.contact(&BODY, &Pose2::new(3.5, 1.0, 0.0), 0.0).front);
+        w.add_segments(4, &[[3.0, 0.0, 3.0, 4.0]]);
+        assert!((w.raycast(2.0, 3.0, 0.0, 20.0, 0.0).unwrap() - 1.0).abs() < 1e-9);
+        w.remove(3);
+        assert!((w.raycast(2.0, 1.0, 0.0, 20.0, 0.0).unwrap() - 1.0).abs() < 1e-9);
+        w.remove(4);
+        assert!(w.line_of_sight((2.0, 1.0), (10.0, 1.0), 0.0));
+    }
+
+    #[test]
+    fn outline_distances() {
+        let pose = Pose2::new(3.0, 2.0, 0.0);
+        assert!((BODY.distance_to_disk(&pose, (4.0, 2.0, 0.1)) - 0.5).abs() < 1e-9);
+        assert_eq!(BODY.distance_to_disk(&pose, (3.0, 2.0, 0.1)), 0.0);
+        let s = [4.0, 0.0, 4.0, 4.0];
+        assert!((BODY.distance_to_segment(&pose, &s) - 0.6).abs() < 1e-9);
+        assert_eq!(BODY.distance_to_segment(&pose, &[3.0, 0.0, 3.0, 4.0]), 0.0);
     }
 }

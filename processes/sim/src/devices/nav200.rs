@@ -112,17 +112,22 @@ pub fn serve(sim: Arc<Sim>, mut line: Line) {
 
 /// The unit's own pose with noise, and how many reflectors it sees.
 fn measure(sim: &Sim, rng: &mut StdRng, xy: &Normal<f64>, th: &Normal<f64>) -> Position {
-    let pose = pose_of(&sim.lock().vehicle.state);
+    let (pose, t) = {
+        let s = sim.lock();
+        (pose_of(&s.vehicle.state), s.sim_time_s)
+    };
     let m = sim.cfg.geometry.nav200_mount;
     let unit: Pose2 = pose.compose(m.x_m, m.y_m, m.theta_rad);
+    let world = sim.world.view(t);
     let seen = sim
         .world
         .map
         .reflectors
         .iter()
         .filter(|r| (r[0] - unit.x).hypot(r[1] - unit.y) <= REFLECTOR_RANGE_M)
-        .filter(|r| sim.world.line_of_sight((unit.x, unit.y), (r[0], r[1])))
+        .filter(|r| world.line_of_sight((unit.x, unit.y), (r[0], r[1])))
         .count();
+    drop(world);
     if seen < MIN_REFLECTORS {
         return Position {
             quality: nav200::QUALITY_NO_POSITION_ALT,

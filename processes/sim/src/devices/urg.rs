@@ -212,10 +212,11 @@ fn revolution<'a>(
         let m = sim.cfg.geometry.lrf_mount;
         let sensor = pose.compose(m.x_m, m.y_m, m.theta_rad);
         let max_m = f64::from(scip::MAX_RANGE_MM) / 1000.0;
+        let world = sim.world.view(t);
         let ranges = (scip::FIRST_STEP..=scip::LAST_STEP)
             .map(|st| {
                 let a = sensor.theta + scip::step_angle_rad(st);
-                match sim.world.raycast(sensor.x, sensor.y, a, max_m, t) {
+                match world.raycast(sensor.x, sensor.y, a, max_m) {
                     Some(d) => {
                         let mm = d * 1000.0 + noise.sample(rng);
                         if mm < f64::from(scip::MIN_RANGE_MM) {
