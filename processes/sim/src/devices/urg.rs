@@ -288,6 +288,6 @@ mod tests {
         assert!((step_time(3, scip::LAST_STEP) - 0.3708).abs() < 1e-4);
         assert_eq!(rev_stamp_ms(3), 300);
         // The 24-bit clock wraps.
-        assert_eq!(rev_stamp_ms(167_773), 167_773_00 & 0x00FF_FFFF);
+        assert_eq!(rev_stamp_ms(167_773), 16_777_300 & 0x00FF_FFFF);
     }
 }
