@@ -2,11 +2,12 @@
 //! model of the camera crate, pallets with their AprilTags, walls) at the
 //! camera's rate and publishes it on sim/frame, written in place in shared
 //! memory. Its own node: iceoryx2 ports stay on the thread that made them, and
-//! a render (~30 ms) must not stall the physics loop.
+//! a render (~30 ms) must not stall the physics loop. Each frame places the
+//! pallets where the sim has them now: a carried pallet moves with the fork.
 
 use crate::{Sim, pose_of};
 use anyhow::{Context, Result};
-use camera::{CameraConfig, CameraModel, PalletPose, RenderOptions, Renderer, Scene, SimPallet};
+use camera::{CameraConfig, CameraModel, RenderOptions, Renderer, Scene, SimPallet};
 use shared::clock::now_ns;
 use shared::ipc::{Domain, Mesh};
 use shared::msg::Frame;
@@ -15,17 +16,15 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// The pallets of the map where they stand at the start.
+/// The pallets where the sim has them now, in the sim's order.
 pub fn pallets(sim: &Sim) -> Vec<SimPallet> {
-    let map = &sim.world.map;
-    map.pallets
+    sim.lock()
+        .pallets
+        .items
         .iter()
-        .filter_map(|p| {
-            let s = map.station(&p.station)?;
-            Some(SimPallet {
-                pose: PalletPose::new(s.x_m, s.y_m, s.theta_rad, s.z_m),
-                tag_id: p.tag_id,
-            })
+        .map(|p| SimPallet {
+            pose: p.pose,
+            tag_id: p.tag_id,
         })
         .collect()
 }
@@ -56,6 +55,10 @@ pub fn spawn(sim: &Arc<Sim>, domain: &Domain) -> Result<Option<JoinHandle<()>>> 
                     // The exposure: the vehicle as it is now, stamped now.
                     let (pose, fork) = {
                         let s = sim.lock();
+                        let now = s.pallets.items.iter();
+                        for (drawn, p) in renderer.scene.pallets.iter_mut().zip(now) {
+                            drawn.pallet.pose = p.pose;
+                        }
                         (pose_of(&s.vehicle.state), s.vehicle.state.fork_m)
                     };
                     let stamp = now_ns();

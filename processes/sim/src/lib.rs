@@ -2,14 +2,17 @@
 //! A physics loop steps the vehicle model (1)-(7) under the PLC's logic; one
 //! thread per device serves its protocol on a pseudo-terminal (NAV200, URG-04LX,
 //! PLC over Modbus RTU), so the real drivers run unchanged. Publishes sim/truth.
+//! Pallets ride on the fork (pallet.rs).
 
 pub mod camera;
 pub mod devices;
+pub mod pallet;
 pub mod plc;
 pub mod pty;
 pub mod world;
 
 use anyhow::{Context, Result};
+use pallet::{Fork, Happened, Pallets};
 use plc::{PlcLogic, PlcOutput};
 use shared::config::VehicleConfig;
 use shared::geometry::Pose2;
@@ -35,8 +38,15 @@ pub struct SimState {
     pub plc_out: PlcOutput,
     pub estop: bool,
     pub contact: Contact,
+    /// Wall and obstacle contacts, and pallet strikes.
     pub collisions: u32,
     pub sim_time_s: f64,
+    pub pallets: Pallets,
+    /// Tines that struck a pallet outside its pockets.
+    pub pallet_strikes: u32,
+    /// A strike presses the front bumper for one step only (the vehicle is put
+    /// back at once): held here until the PLC's next cycle has seen it.
+    pub bumper_pulse: bool,
 }
 
 /// Read-only context of the device threads.
@@ -61,6 +71,7 @@ impl Sim {
             },
         );
         let plc = PlcLogic::new(cfg.plc.watchdog_ms);
+        let pallets = Pallets::from_map(&map, Fork::from_geometry(&cfg.geometry));
         Self {
             state: Mutex::new(SimState {
                 vehicle,
@@ -79,6 +90,9 @@ impl Sim {
                 },
                 collisions: 0,
                 sim_time_s: 0.0,
+                pallets,
+                pallet_strikes: 0,
+                bumper_pulse: false,
             }),
             world: World::new(map),
             cfg,
@@ -108,33 +122,46 @@ impl Sim {
         self.stop.load(Ordering::Relaxed)
     }
 
-    /// One physics step of `dt` at simulated time `t`: PLC cycle when due,
-    /// model step, collision check (a collision stops the vehicle where it is).
+    /// One physics step of `dt` at simulated time `t`: PLC cycle when due, model step, collision check (a collision, a pallet
+    /// struck by the tines included, stops the vehicle where it is), pallets.
     pub fn step(&self, t: f64, dt: f64, plc_due: bool) {
         let outline = self.outline();
         let mut s = self.lock();
         let fork = s.vehicle.state.fork_m;
         if plc_due {
-            let bumpers = (s.contact.front, s.contact.rear);
-            let (estop, holding) = (s.estop, s.regs.holding());
-            s.plc_out = s.plc.cycle(t, &holding, bumpers, estop, fork);
+            let bumpers = (s.contact.front || s.bumper_pulse, s.contact.rear);
+            s.bumper_pulse = false;
+            let (estop, holding, load) = (s.estop, s.regs.holding(), s.pallets.load());
+            s.plc_out = s.plc.cycle(t, &holding, bumpers, estop, fork, load);
             s.vehicle.motors_enabled = s.plc_out.motors_enabled;
         }
         let before = s.vehicle.state;
         let sp = s.plc_out.setpoints;
         s.vehicle.step(sp, dt);
         let pose = pose_of(&s.vehicle.state);
-        let contact = self.world.contact(&outline, &pose, t);
-        if contact.front || contact.rear {
-            if !(s.contact.front || s.contact.rear) {
-                s.collisions += 1;
-                tracing::warn!(
-                    "collision at ({:.2}, {:.2}) speed {:.2} m/s",
-                    pose.x,
-                    pose.y,
-                    before.v_mps
-                );
+        let mut contact = self.world.contact(&outline, &pose, t);
+        if (contact.front || contact.rear) && !(s.contact.front || s.contact.rear) {
+            s.collisions += 1;
+            tracing::warn!(
+                "collision at ({:.2}, {:.2}) speed {:.2} m/s",
+                pose.x,
+                pose.y,
+                before.v_mps
+            );
+        }
+        // A wall contact puts the vehicle back: the pallets stay as they were.
+        if !(contact.front || contact.rear) {
+            let fork_now = s.vehicle.state.fork_m;
+            let out = s.pallets.step(&pose, fork_now);
+            if out.refused {
+                contact.front = true;
+                contact.clearance_m = 0.0;
             }
+            for h in out.happened {
+                Self::report(&mut s, h, before.v_mps);
+            }
+        }
+        if contact.front || contact.rear {
             // The body cannot pass through: restore the pose, keep the steering.
             let steer = s.vehicle.state.steer_rad;
             s.vehicle.state = PlantState {
@@ -159,10 +186,25 @@ impl Sim {
         s.regs.set_inputs(&inputs);
     }
 
+    /// What a pallet step did, into the counters and the log.
+    fn report(s: &mut SimState, h: Happened, v_mps: f64) {
+        let name = |i: usize| &s.pallets.items[i].name;
+        match h {
+            Happened::Strike(i) => {
+                tracing::warn!("the tines struck pallet {} at {v_mps:.2} m/s", name(i));
+                s.collisions += 1;
+                s.pallet_strikes += 1;
+                s.bumper_pulse = true;
+            }
+            Happened::Attached(i) => tracing::info!("pallet {} on the fork", name(i)),
+            Happened::SetDown(i, z) => tracing::info!("pallet {} set down at z {z:.3} m", name(i)),
+        }
+    }
+
     pub fn truth(&self, seq: u64) -> SimTruth {
         let s = self.lock();
         let v = &s.vehicle.state;
-        SimTruth {
+        let mut truth = SimTruth {
             stamp_ns: shared::clock::now_ns(),
             seq,
             sim_time_s: s.sim_time_s,
@@ -179,7 +221,17 @@ impl Sim {
             collisions: s.collisions,
             clearance_m: s.contact.clearance_m,
             ..Default::default()
+        };
+        if let Some(p) = s.pallets.items.first() {
+            truth.pallet_x_m = p.pose.x_m;
+            truth.pallet_y_m = p.pose.y_m;
+            truth.pallet_theta_rad = p.pose.theta_rad;
+            truth.pallet_z_m = p.pose.z_m;
+            truth.pallet_carried = p.carried();
+            truth.pallet_engaged = p.engaged();
         }
+        truth.pallet_strikes = s.pallet_strikes;
+        truth
     }
 }
 
@@ -197,7 +249,6 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
 
     let mut threads = devices::spawn_all(&sim).context("start the device emulators")?;
     threads.extend(camera::spawn(&sim, domain)?);
-    let first_pallet = camera::pallets(&sim).first().map(|p| p.pose);
 
     let dt = 1.0 / cfg.sim.physics_hz;
     let plc_period = 1.0 / cfg.plc.rate_hz;
@@ -223,16 +274,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         if t >= next_truth {
             next_truth = t + truth_period;
             seq += 1;
-            let mut truth = sim.truth(seq);
-            if let Some(p) = first_pallet {
-                (
-                    truth.pallet_x_m,
-                    truth.pallet_y_m,
-                    truth.pallet_theta_rad,
-                    truth.pallet_z_m,
-                ) = (p.x_m, p.y_m, p.theta_rad, p.z_m);
-            }
-            truth_pub.publish(truth)?;
+            truth_pub.publish(sim.truth(seq))?;
         }
         ticks += 1;
         if ticks.is_multiple_of(16) && !mesh.running() {
@@ -250,3 +292,6 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,6 +1,7 @@
 //! The PLC's own logic, as the real one runs it: heartbeat watchdog, arming by a
 //! fault reset, bumper and e-stop latches, and which set-points reach the motors.
 //! Bumpers and the e-stop act here, not in the PC's software (DESIGN.md §3.2).
+//! The fork's load sensor only reports, in the status word.
 
 use shared::model::Setpoints;
 use shared::msg::plc_status;
@@ -43,7 +44,8 @@ impl PlcLogic {
     }
 
     /// One PLC cycle at time `now_s` with the holding registers as last written,
-    /// the bumper contacts (front, rear), the e-stop input and the fork height.
+    /// the bumper contacts (front, rear), the e-stop input, the fork height and
+    /// the fork's load sensor.
     pub fn cycle(
         &mut self,
         now_s: f64,
@@ -51,6 +53,7 @@ impl PlcLogic {
         bumpers: (bool, bool),
         estop: bool,
         fork_m: f64,
+        load: bool,
     ) -> PlcOutput {
         let hb = regs.heartbeat;
         if self.last_heartbeat != Some(hb) {
@@ -91,6 +94,9 @@ impl PlcLogic {
         }
         if self.tripped {
             status |= plc_status::WATCHDOG_TRIPPED;
+        }
+        if load {
+            status |= plc_status::LOAD;
         }
         if ready && control & control::DRIVE_ENABLE != 0 {
             status |= plc_status::DRIVE_READY;
@@ -142,10 +148,10 @@ mod tests {
     #[test]
     fn starts_tripped_and_arms_on_reset_with_live_heartbeat() {
         let mut plc = PlcLogic::new(200);
-        let out = plc.cycle(0.0, &regs(500, 1, RUN), (false, false), false, 0.0);
+        let out = plc.cycle(0.0, &regs(500, 1, RUN), (false, false), false, 0.0, false);
         assert_eq!(out.setpoints.v_mps, 0.0);
         assert!(out.status & plc_status::WATCHDOG_TRIPPED != 0);
-        let out = plc.cycle(0.02, &regs(500, 2, ARM), (false, false), false, 0.0);
+        let out = plc.cycle(0.02, &regs(500, 2, ARM), (false, false), false, 0.0, false);
         assert!((out.setpoints.v_mps - 0.5).abs() < 1e-9);
         assert!(out.status & plc_status::DRIVE_READY != 0);
     }
@@ -153,37 +159,37 @@ mod tests {
     #[test]
     fn a_stalled_heartbeat_trips_after_the_watchdog_and_needs_a_reset() {
         let mut plc = PlcLogic::new(200);
-        plc.cycle(0.0, &regs(500, 1, ARM), (false, false), false, 0.0);
-        let ok = plc.cycle(0.19, &regs(500, 1, RUN), (false, false), false, 0.0);
+        plc.cycle(0.0, &regs(500, 1, ARM), (false, false), false, 0.0, false);
+        let ok = plc.cycle(0.19, &regs(500, 1, RUN), (false, false), false, 0.0, false);
         assert!(ok.setpoints.v_mps > 0.0);
-        let tripped = plc.cycle(0.21, &regs(500, 1, RUN), (false, false), false, 0.0);
+        let tripped = plc.cycle(0.21, &regs(500, 1, RUN), (false, false), false, 0.0, false);
         assert_eq!(tripped.setpoints.v_mps, 0.0);
         assert_eq!(plc.watchdog_trips, 1);
         // A live heartbeat alone does not re-arm.
-        let still = plc.cycle(0.25, &regs(500, 2, RUN), (false, false), false, 0.0);
+        let still = plc.cycle(0.25, &regs(500, 2, RUN), (false, false), false, 0.0, false);
         assert_eq!(still.setpoints.v_mps, 0.0);
-        let armed = plc.cycle(0.27, &regs(500, 3, ARM), (false, false), false, 0.0);
+        let armed = plc.cycle(0.27, &regs(500, 3, ARM), (false, false), false, 0.0, false);
         assert!(armed.setpoints.v_mps > 0.0);
     }
 
     #[test]
     fn bumper_switches_the_motors_off_until_reset() {
         let mut plc = PlcLogic::new(200);
-        plc.cycle(0.0, &regs(500, 1, ARM), (false, false), false, 0.0);
-        let hit = plc.cycle(0.01, &regs(500, 2, RUN), (true, false), false, 0.0);
+        plc.cycle(0.0, &regs(500, 1, ARM), (false, false), false, 0.0, false);
+        let hit = plc.cycle(0.01, &regs(500, 2, RUN), (true, false), false, 0.0, false);
         assert!(!hit.motors_enabled && hit.setpoints.v_mps == 0.0);
         assert!(hit.status & plc_status::BUMPER_FRONT != 0);
-        let clear = plc.cycle(0.02, &regs(500, 3, RUN), (false, false), false, 0.0);
+        let clear = plc.cycle(0.02, &regs(500, 3, RUN), (false, false), false, 0.0, false);
         assert!(!clear.motors_enabled, "latched until reset");
-        let reset = plc.cycle(0.03, &regs(500, 4, ARM), (false, false), false, 0.0);
+        let reset = plc.cycle(0.03, &regs(500, 4, ARM), (false, false), false, 0.0, false);
         assert!(reset.motors_enabled);
     }
 
     #[test]
     fn estop_blocks_reset_while_pressed() {
         let mut plc = PlcLogic::new(200);
-        plc.cycle(0.0, &regs(500, 1, ARM), (false, false), true, 0.0);
-        let out = plc.cycle(0.01, &regs(500, 2, ARM), (false, false), true, 0.0);
+        plc.cycle(0.0, &regs(500, 1, ARM), (false, false), true, 0.0, false);
+        let out = plc.cycle(0.01, &regs(500, 2, ARM), (false, false), true, 0.0, false);
         assert!(!out.motors_enabled && out.status & plc_status::ESTOP != 0);
     }
 
@@ -200,7 +206,17 @@ mod tests {
             (false, false),
             false,
             0.4,
+            false,
         );
         assert_eq!(out.setpoints.fork_m, 0.4);
+    }
+
+    #[test]
+    fn the_load_sensor_shows_in_the_status_whatever_the_state() {
+        let mut plc = PlcLogic::new(200);
+        let tripped = plc.cycle(0.0, &regs(0, 1, RUN), (false, false), false, 0.1, true);
+        assert!(tripped.status & plc_status::LOAD != 0);
+        let armed = plc.cycle(0.01, &regs(0, 2, ARM), (false, false), false, 0.1, false);
+        assert!(armed.status & plc_status::LOAD == 0);
     }
 }

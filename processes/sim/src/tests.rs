@@ -1,0 +1,94 @@
+//! The physics step with its parts together: pallets on the fork into the
+//! PLC's status and bumper.
+
+use super::*;
+use shared::config::Source;
+use shared::msg::plc_status;
+use std::path::Path;
+
+const MAP: &str = r#"
+name = "t"
+start = { name = "s", x_m = 2.0, y_m = 2.0, theta_rad = 0.0 }
+walls = [{ name = "box", points = [[0.0, 0.0], [12.0, 0.0], [12.0, 4.0], [0.0, 4.0]] }]
+stations = [{ name = "pick", x_m = 8.0, y_m = 2.0, theta_rad = 0.0 }]
+pallets = [{ name = "P1", station = "pick", tag_id = 1 }]
+"#;
+
+fn sim() -> Sim {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
+    let cfg = VehicleConfig::load(&file).expect("config/vehicle.toml");
+    let map = Source::from_text(Path::new("t"), MAP).parse(&[]).unwrap();
+    Sim::new(cfg, map)
+}
+
+const DT: f64 = 0.001;
+
+/// The vehicle with its carriage `gap_m` before the pallet's face (x = 8),
+/// the fork at `fork_m`, driven at `v_mps` with the fork going to `lift_m`.
+fn place(sim: &Sim, gap_m: f64, fork_m: f64, v_mps: f64, lift_m: f64) {
+    let mut s = sim.lock();
+    s.vehicle.state.x_m = 8.0 - gap_m - sim.cfg.geometry.front_m;
+    s.vehicle.state.fork_m = fork_m;
+    s.plc_out.setpoints = Setpoints {
+        v_mps,
+        steer_rad: 0.0,
+        fork_m: lift_m,
+    };
+}
+
+#[test]
+fn a_pallet_engaged_and_lifted_is_carried_and_the_load_sensor_sees_it() {
+    let sim = sim();
+    place(&sim, 1.2, 0.045, 0.3, 0.045);
+    // Steps without a PLC cycle keep the set-points placed.
+    for k in 0..4000 {
+        sim.step(k as f64 * DT, DT, false);
+        if sim.lock().vehicle.state.x_m >= 8.0 - 0.02 - 0.35 {
+            break;
+        }
+    }
+    {
+        let mut s = sim.lock();
+        s.plc_out.setpoints = Setpoints {
+            fork_m: 0.15,
+            ..Default::default()
+        };
+    }
+    for k in 0..2000 {
+        sim.step(4.0 + k as f64 * DT, DT, false);
+    }
+    let truth = sim.truth(1);
+    assert!(truth.pallet_carried && truth.pallet_engaged, "{truth:?}");
+    assert_eq!(truth.pallet_strikes, 0);
+    assert!((truth.pallet_z_m - (truth.fork_m + 0.05 - 0.122)).abs() < 1e-9);
+    assert!(truth.pallet_z_m > 0.05);
+    // The PLC reports the load at its next cycle.
+    sim.step(6.0, DT, true);
+    assert!(sim.truth(2).plc_status & plc_status::LOAD != 0);
+}
+
+#[test]
+fn tines_below_the_pockets_strike_stop_the_vehicle_and_latch_the_bumper() {
+    let sim = sim();
+    place(&sim, 1.2, 0.0, 0.3, 0.0);
+    for k in 0..4000 {
+        sim.step(k as f64 * DT, DT, false);
+    }
+    let truth = sim.truth(1);
+    assert_eq!(
+        (truth.pallet_strikes, truth.collisions),
+        (1, 1),
+        "{truth:?}"
+    );
+    let tips = truth.x_m + 0.35 + 1.0;
+    assert!(
+        tips <= 8.05 && tips > 8.0,
+        "stopped at the face: tips at {tips}"
+    );
+    assert!(!truth.pallet_carried && truth.pallet_x_m == 8.0);
+    // The strike was one step's contact: the PLC still latches it.
+    sim.step(4.0, DT, true);
+    let s = sim.lock();
+    assert!(s.plc_out.status & plc_status::BUMPER_FRONT != 0);
+    assert!(!s.plc_out.motors_enabled);
+}
