@@ -2,19 +2,21 @@
 //! A physics loop steps the vehicle model (1)-(7) under the PLC's logic; one
 //! thread per device serves its protocol on a pseudo-terminal (NAV200, URG-04LX,
 //! PLC over Modbus RTU), so the real drivers run unchanged. Publishes sim/truth.
-//! Pallets ride on the fork (pallet.rs).
+//! Pallets ride on the fork (pallet.rs); a mission's events play (events.rs).
 
 pub mod camera;
 pub mod devices;
+pub mod events;
 pub mod pallet;
 pub mod plc;
 pub mod pty;
 pub mod world;
 
 use anyhow::{Context, Result};
+use events::{Change, Events, What};
 use pallet::{Fork, Happened, Pallets};
 use plc::{PlcLogic, PlcOutput};
-use shared::config::VehicleConfig;
+use shared::config::{EventSpec, Mission, VehicleConfig};
 use shared::geometry::Pose2;
 use shared::ipc::{Domain, Mesh};
 use shared::map::Map;
@@ -47,6 +49,7 @@ pub struct SimState {
     /// A strike presses the front bumper for one step only (the vehicle is put
     /// back at once): held here until the PLC's next cycle has seen it.
     pub bumper_pulse: bool,
+    pub events: Events,
 }
 
 /// Read-only context of the device threads.
@@ -93,12 +96,19 @@ impl Sim {
                 pallets,
                 pallet_strikes: 0,
                 bumper_pulse: false,
+                events: Events::default(),
             }),
             world: World::new(map),
             cfg,
             start: Instant::now(),
             stop: AtomicBool::new(false),
         }
+    }
+
+    /// The mission's events to play.
+    pub fn with_events(self, specs: Vec<EventSpec>) -> Self {
+        self.lock().events = Events::new(specs);
+        self
     }
 
     pub fn outline(&self) -> Outline {
@@ -122,11 +132,17 @@ impl Sim {
         self.stop.load(Ordering::Relaxed)
     }
 
-    /// One physics step of `dt` at simulated time `t`: PLC cycle when due, model step, collision check (a collision, a pallet
+    /// One physics step of `dt` at simulated time `t`: the mission's events,
+    /// PLC cycle when due, model step, collision check (a collision, a pallet
     /// struck by the tines included, stops the vehicle where it is), pallets.
     pub fn step(&self, t: f64, dt: f64, plc_due: bool) {
         let outline = self.outline();
         let mut s = self.lock();
+        let at = pose_of(&s.vehicle.state);
+        let changes = s.events.step(t, &at, &outline);
+        for c in changes {
+            self.apply(&mut s, c);
+        }
         let fork = s.vehicle.state.fork_m;
         if plc_due {
             let bumpers = (s.contact.front || s.bumper_pulse, s.contact.rear);
@@ -186,6 +202,18 @@ impl Sim {
         s.regs.set_inputs(&inputs);
     }
 
+    /// A mission event's change, into the world or onto the e-stop.
+    fn apply(&self, s: &mut SimState, c: Change) {
+        tracing::info!("{c}");
+        match c.what {
+            What::Obstacle(disk, _) => self.world.add_disk(c.id, disk),
+            What::Walls(segments, _) => self.world.add_segments(c.id, &segments),
+            What::Gone(_) => self.world.remove(c.id),
+            What::EstopPressed(_) | What::EstopReleased => s.estop = s.events.estop(),
+            What::Held => {}
+        }
+    }
+
     /// What a pallet step did, into the counters and the log.
     fn report(s: &mut SimState, h: Happened, v_mps: f64) {
         let name = |i: usize| &s.pallets.items[i].name;
@@ -241,9 +269,32 @@ pub fn pose_of(s: &PlantState) -> Pose2 {
 
 /// Run the simulator until SIGINT / SIGTERM.
 pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
-    let map = Map::load(&cfg.sim.map)?;
-    tracing::info!("map `{}` from {}", map.name, cfg.sim.map.display());
-    let sim = Arc::new(Sim::new(cfg.clone(), map));
+    let mission = if cfg.sim.mission.as_os_str().is_empty() {
+        None
+    } else {
+        Some(Mission::load(&cfg.sim.mission).context("the mission (vehicle.toml sim.mission)")?)
+    };
+    // The map the mission is written for, else vehicle.toml's: the same rule
+    // as the deliberative layer's (deliberative::process::mission_and_map).
+    let map_file = mission
+        .as_ref()
+        .and_then(|m| m.map.clone())
+        .unwrap_or_else(|| cfg.sim.map.clone());
+    let map = Map::load(&map_file)?;
+    tracing::info!("map `{}` from {}", map.name, map_file.display());
+    let events = match mission {
+        Some(m) => {
+            tracing::info!(
+                "mission `{}` from {}: {} event(s)",
+                m.name,
+                cfg.sim.mission.display(),
+                m.events.len()
+            );
+            m.events
+        }
+        None => Vec::new(),
+    };
+    let sim = Arc::new(Sim::new(cfg.clone(), map).with_events(events));
     let mesh = Mesh::open("sim", domain)?;
     let truth_pub = mesh.publisher(topics::SIM_TRUTH)?;
 

@@ -1,8 +1,8 @@
-//! The physics step with its parts together: pallets on the fork into the
-//! PLC's status and bumper.
+//! The physics step with its parts together: mission events into the world
+//! and the e-stop, pallets on the fork into the PLC's status and bumper.
 
 use super::*;
-use shared::config::Source;
+use shared::config::{EventKind, Source};
 use shared::msg::plc_status;
 use std::path::Path;
 
@@ -21,7 +21,83 @@ fn sim() -> Sim {
     Sim::new(cfg, map)
 }
 
+fn event(kind: EventKind) -> EventSpec {
+    EventSpec {
+        kind,
+        name: "e".into(),
+        at_s: None,
+        near: None,
+        x_m: 0.0,
+        y_m: 0.0,
+        r_m: 0.0,
+        points: Vec::new(),
+        for_s: None,
+        reset_after_s: None,
+    }
+}
+
 const DT: f64 = 0.001;
+
+/// Step from `t0` for `secs`, the PLC every 10 ms; the time reached.
+fn run_for(sim: &Sim, t0: f64, secs: f64) -> f64 {
+    let n = (secs / DT).round() as usize;
+    for k in 0..n {
+        sim.step(t0 + k as f64 * DT, DT, k % 10 == 0);
+    }
+    t0 + n as f64 * DT
+}
+
+/// Straight ahead along +x from the start.
+fn ray(sim: &Sim, y: f64, t: f64) -> Option<f64> {
+    sim.world.raycast(2.0, y, 0.0, 20.0, t)
+}
+
+#[test]
+fn an_obstacle_appears_at_its_time_and_the_laser_sees_it() {
+    let sim = sim().with_events(vec![EventSpec {
+        at_s: Some(0.5),
+        x_m: 5.0,
+        y_m: 3.0,
+        r_m: 0.3,
+        ..event(EventKind::Obstacle)
+    }]);
+    let t = run_for(&sim, 0.0, 0.45);
+    assert!(
+        (ray(&sim, 3.0, t).unwrap() - 10.0).abs() < 1e-9,
+        "the far wall"
+    );
+    let t = run_for(&sim, t, 0.1);
+    assert!((ray(&sim, 3.0, t).unwrap() - 2.7).abs() < 1e-9);
+}
+
+#[test]
+fn a_wall_event_blocks_the_passage() {
+    let sim = sim().with_events(vec![EventSpec {
+        near: Some([2.0, 2.0, 0.5]),
+        points: vec![[6.0, 0.0], [6.0, 4.0]],
+        ..event(EventKind::Wall)
+    }]);
+    assert!((ray(&sim, 1.0, 0.0).unwrap() - 10.0).abs() < 1e-9);
+    run_for(&sim, 0.0, 0.01);
+    assert!((ray(&sim, 1.0, 0.0).unwrap() - 4.0).abs() < 1e-9);
+    assert!(!sim.world.line_of_sight((2.0, 1.0), (12.0, 1.0), 0.0));
+}
+
+#[test]
+fn an_estop_event_presses_and_releases_the_button() {
+    let sim = sim().with_events(vec![EventSpec {
+        at_s: Some(0.2),
+        for_s: Some(0.3),
+        ..event(EventKind::Estop)
+    }]);
+    let t = run_for(&sim, 0.0, 0.1);
+    assert!(!sim.lock().estop);
+    let t = run_for(&sim, t, 0.2);
+    assert!(sim.lock().estop);
+    assert!(sim.truth(1).plc_status & plc_status::ESTOP != 0);
+    run_for(&sim, t, 0.3);
+    assert!(!sim.lock().estop);
+}
 
 /// The vehicle with its carriage `gap_m` before the pallet's face (x = 8),
 /// the fork at `fork_m`, driven at `v_mps` with the fork going to `lift_m`.
