@@ -63,6 +63,7 @@ pub fn up(args: UpArgs) -> Result<()> {
             sim: args.sim,
             mesh_file: args.mesh,
             history_file: args.history,
+            stop: None,
         },
         &domain,
     )

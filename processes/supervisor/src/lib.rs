@@ -23,6 +23,8 @@ use shared::msg::{
 use shared::topics;
 use std::path::PathBuf;
 use std::process::{Child, Command};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// Set in each child: the supervisor's pid.
@@ -51,6 +53,11 @@ pub struct Options {
     pub mesh_file: Option<PathBuf>,
     /// Write the death history here (JSON) when the supervisor stops.
     pub history_file: Option<PathBuf>,
+    /// Stop when this is set, as on SIGTERM (a mission runner in the same
+    /// process). The supervisor sets it in turn when it sees the signal:
+    /// iceoryx2 hands a signal to the first node that asks, so another
+    /// thread's node would never see it.
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 /// One death, for the history.
@@ -144,6 +151,7 @@ pub struct Supervisor {
     safe_stop: Option<String>,
     pub history: Vec<Death>,
     seq: u64,
+    stop: Option<Arc<AtomicBool>>,
 }
 
 fn spawn(spec: &ProcessSpec, domain: &Domain) -> Result<Child> {
@@ -211,6 +219,7 @@ impl Supervisor {
             safe_stop: None,
             history: Vec::new(),
             seq: 0,
+            stop: opts.stop.clone(),
         })
     }
 
@@ -218,7 +227,13 @@ impl Supervisor {
         self.start.elapsed().as_secs_f64()
     }
 
-    /// Run until SIGINT / SIGTERM, then stop every child in reverse order.
+    /// Set from outside (see [`Options::stop`]).
+    fn stop_requested(&self) -> bool {
+        self.stop.as_ref().is_some_and(|s| s.load(Ordering::SeqCst))
+    }
+
+    /// Run until SIGINT / SIGTERM (or [`Options::stop`]), then stop every
+    /// child in reverse order.
     pub fn run(&mut self) -> Result<()> {
         let status = self.mesh.publisher(topics::SUPERVISOR_STATUS)?;
         let tick = Duration::from_millis(10);
@@ -232,7 +247,13 @@ impl Supervisor {
                 .join(", "),
             self.domain.prefix
         );
-        while self.mesh.sleep(tick) {
+        while !self.stop_requested() {
+            if !self.mesh.sleep(tick) {
+                if let Some(stop) = &self.stop {
+                    stop.store(true, Ordering::SeqCst);
+                }
+                break;
+            }
             for i in 0..self.children.len() {
                 self.tend(i);
             }
@@ -533,6 +554,11 @@ impl Supervisor {
 
 /// `forkmesh up`: supervise until SIGINT / SIGTERM, then clean the domain.
 pub fn up(opts: Options, domain: &Domain) -> Result<()> {
+    supervise(opts, domain).map(drop)
+}
+
+/// [`up`], returning the death history (for a mission's summary).
+pub fn supervise(opts: Options, domain: &Domain) -> Result<Vec<Death>> {
     let mut sup = Supervisor::new(&opts, domain)?;
     let result = sup.run();
     // Every port of ours goes before the domain's files do.
@@ -558,5 +584,5 @@ pub fn up(opts: Options, domain: &Domain) -> Result<()> {
         std::fs::write(file, serde_json::to_string_pretty(&history)?)
             .with_context(|| format!("write {}", file.display()))?;
     }
-    result
+    result.map(|()| history)
 }
