@@ -502,6 +502,9 @@ pub struct ActionStatus {
     pub fvp: bool,
     /// Obstacle on the way to the next point (OB).
     pub ob: bool,
+    /// Collision avoidance is stuck in a local minimum of (16) (its descent
+    /// stalled): the FSM's timeout need not wait for the timer.
+    pub blocked: bool,
     pub stale_pose: bool,
     pub stale_scan: bool,
     pub next_via: u16,

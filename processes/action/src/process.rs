@@ -90,6 +90,8 @@ pub struct TickStatus {
     pub next_via: u32,
     /// Obstacle on the way to the next via point (the OB event).
     pub ob: bool,
+    /// Avoidance found a local minimum (its descent stalled).
+    pub blocked: bool,
     /// Eq. (16), avoid only (NaN otherwise).
     pub v_value: f64,
     pub distance_m: f64,
@@ -299,6 +301,7 @@ impl ActionCore {
                 source = source.max(self.scan_stamp_ns);
                 let o = a.step(p, pose, steer, &self.obstacles, dt);
                 st.reached = o.reached;
+                st.blocked = o.blocked;
                 st.v_value = o.v_value.unwrap_or(f64::NAN);
                 st.distance_m = o.distance_m;
                 let g = a.goal();
@@ -512,6 +515,7 @@ fn run_loop(
                 vp: st.reached && ActionMode::from_u8(running.mode) == ActionMode::Avoid,
                 fvp: st.reached && ActionMode::from_u8(running.mode) == ActionMode::Path,
                 ob: st.ob,
+                blocked: st.blocked,
                 stale_pose: st.stale_pose,
                 stale_scan: st.stale_scan,
                 next_via: st.next_via.min(u32::from(u16::MAX)) as u16,

@@ -85,6 +85,8 @@ pub struct Sequencer {
     samples: Vec<Pallet>,
     engage_goal: Option<(Pose2, f64)>,
     waiting_replan: bool,
+    /// Backing out after TO, since this time.
+    backing_out: Option<u64>,
     replan_requests: u32,
     failed: (u16, u16),
     tasks_completed: u32,
@@ -111,6 +113,9 @@ pub struct Output {
     /// published: the `seq` is left to the publisher).
     pub transitions: Vec<SequencerState>,
 }
+
+/// A back-out that has not ended by then is given up (the route goes on).
+const BACKOUT_TIMEOUT_S: f64 = 15.0;
 
 fn is_active(s: SeqState) -> bool {
     !matches!(
@@ -164,6 +169,7 @@ impl Sequencer {
             samples: Vec::new(),
             engage_goal: None,
             waiting_replan: false,
+            backing_out: None,
             replan_requests: 0,
             failed: (NOT_A_NODE, NOT_A_NODE),
             tasks_completed: 0,
@@ -380,7 +386,10 @@ impl Sequencer {
         let label = format!("{why}; step {} {}", self.step_index, kind.label());
         match kind {
             StepKind::Travel => {
-                self.stand(now_ns);
+                if self.backing_out.is_none() || !fresh {
+                    self.backing_out = None;
+                    self.stand(now_ns);
+                }
                 self.go(SeqState::Planning, label);
             }
             StepKind::Engage => match self.engage_goal {
@@ -704,6 +713,14 @@ impl Sequencer {
         };
         match self.state {
             SeqState::Planning => {
+                if let Some(since) = self.backing_out {
+                    let done = st.is_some_and(|s| s.reached)
+                        || now.saturating_sub(since) as f64 * 1e-9 > BACKOUT_TIMEOUT_S;
+                    if !done {
+                        return;
+                    }
+                    self.backing_out = None;
+                }
                 if self.waiting_replan || self.last_pose.is_none() {
                     return;
                 }
@@ -721,8 +738,11 @@ impl Sequencer {
                 let reached = st.is_some_and(|s| s.vp);
                 e.fvp = reached && self.via_index >= last;
                 e.vp = reached && !e.fvp;
+                // TO: the timer ran out, or the descent stalled in a local
+                // minimum of (16) first (the action says so).
                 e.to = now.saturating_sub(self.avoid_started_ns) as f64 * 1e-9
-                    > self.p.avoid_timeout_s;
+                    > self.p.avoid_timeout_s
+                    || st.is_some_and(|s| s.blocked);
             }
             SeqState::ConfigurationControl => {
                 if st.is_some_and(|s| s.reached) {
@@ -777,7 +797,20 @@ impl Sequencer {
                 self.failed = (node(self.via_index.saturating_sub(1)), node(self.via_index));
                 self.replan_requests += 1;
                 self.waiting_replan = true;
-                self.stand(now);
+                match self.last_pose.filter(|_| self.p.backout_m > 0.0) {
+                    Some(pose) => {
+                        let back = pose.compose(-self.p.backout_m, 0.0, 0.0);
+                        let v = self.p.v_dock_mps;
+                        self.issue(now, ActionMode::Configuration, |c| {
+                            (c.goal_x_m, c.goal_y_m, c.goal_theta_rad) =
+                                (back.x, back.y, back.theta);
+                            c.direction = direction::BACKWARD;
+                            c.v_max_mps = v;
+                        });
+                        self.backing_out = Some(now);
+                    }
+                    None => self.stand(now),
+                }
                 self.go(
                     next,
                     format!("{cause}: collision avoidance timed out, replanning"),
@@ -1028,8 +1061,10 @@ mod tests {
         let m = r.sq.message(0, 0);
         assert_eq!((m.replan_requests, m.failed_from, m.failed_to), (1, 0, 1));
         assert!(m.to);
-        // The vehicle stands while it waits for the new plan.
-        assert_eq!(r.mode(), ActionMode::Fork);
+        // It backs out straight, slowly, while the new plan comes.
+        assert_eq!(r.mode(), ActionMode::Configuration);
+        assert_eq!(r.cmd.direction, direction::BACKWARD);
+        assert!((r.cmd.goal_x_m - (1.0 - 1.5)).abs() < 1e-9);
         r.tick(None);
         assert_eq!(r.sq.state(), SeqState::Planning);
         // The new revision: a detour from a, resumed at the same step.
@@ -1045,6 +1080,9 @@ mod tests {
         r.plan = plan(2, 1, &[detour]);
         r.tick(None);
         r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::Planning, "still backing out");
+        assert_eq!(r.mode(), ActionMode::Configuration);
+        r.answer(|s| s.reached = true);
         assert_eq!(r.sq.state(), SeqState::PathTracking);
         assert_eq!((r.cmd.via_x_m[1], r.cmd.via_y_m[2]), (5.0, 5.0));
     }

@@ -158,8 +158,13 @@ pub struct MissionParams {
     pub fork_tolerance_m: f64,
     /// Speed limit of the engage, place and retreat steps.
     pub v_dock_mps: f64,
-    /// The collision-avoidance timer of Figure 7 (TO).
+    /// The collision-avoidance timer of Figure 7 (TO); the action's report
+    /// of a stalled descent fires TO before it.
     pub avoid_timeout_s: f64,
+    /// After TO the vehicle backs out this far (straight, slowly, the way it
+    /// came) before the replanned route: turning on the spot next to the
+    /// obstacle would swing the rear (1.55 m behind O_b) into it.
+    pub backout_m: f64,
     /// Any step taking longer than this faults the task.
     pub step_timeout_s: f64,
     /// Missed engagements retried before the task fails.
@@ -183,7 +188,8 @@ impl Default for MissionParams {
             set_down_m: 0.04,
             fork_tolerance_m: 0.006,
             v_dock_mps: 0.4,
-            avoid_timeout_s: 20.0,
+            avoid_timeout_s: 60.0,
+            backout_m: 1.5,
             step_timeout_s: 180.0,
             engage_retries: 2,
             camera_samples: 2,
@@ -210,7 +216,7 @@ impl MissionParams {
                 return Err(src.invalid(key, format!("must be a positive number, is {v}")));
             }
         }
-        if !(self.engage_gap_m >= 0.0 && self.set_down_m >= 0.0) {
+        if !(self.engage_gap_m >= 0.0 && self.set_down_m >= 0.0 && self.backout_m >= 0.0) {
             return Err(src.invalid("mission.engage_gap_m", "gaps must be >= 0"));
         }
         if self.camera_samples == 0 {
