@@ -5,7 +5,8 @@
 
 use anyhow::{Result, bail};
 use shared::clock::now_ns;
-use shared::ipc::Mesh;
+use shared::config::VehicleConfig;
+use shared::ipc::{Mesh, Pub};
 use shared::msg::{self, CommandMode, MotorCommand, OperatorCommand, TaskRequest};
 use shared::topics;
 use std::time::{Duration, Instant};
@@ -87,37 +88,80 @@ pub fn press(button: Button) -> Result<()> {
     shared::logging::init("operator");
     let (cfg, domain) = crate::load()?;
     let mesh = Mesh::open("operator", &domain)?;
-    let buttons = mesh.publisher(topics::OPERATOR)?;
-    buttons.publish(OperatorCommand {
-        stamp_ns: now_ns(),
-        seq: fresh_seq(),
-        reset: button == Button::Reset,
-        pause: button == Button::Pause,
-        resume: button == Button::Resume,
-    })?;
     if button == Button::Reset {
-        // The PLC's own reset: a short manual pulse at standstill, the fork
-        // held where it is (never lowered under a load).
-        let commands = mesh.publisher(topics::MOTOR_COMMAND)?;
+        let reset = ResetButton::new(&mesh, &cfg)?;
+        reset.tell_sequencer()?;
         let vehicle = mesh.subscriber(topics::VEHICLE)?;
         let fork = vehicle
             .wait(Duration::from_millis(500))?
             .map(|v| v.fork_m)
             .ok_or_else(|| anyhow::anyhow!("no resource/vehicle: is the PLC bridge up?"))?;
-        let period = Duration::from_secs_f64(1.0 / cfg.control.rate_hz);
+        reset.pulse_plc(fork)?;
+    } else {
+        mesh.publisher(topics::OPERATOR)?.publish(OperatorCommand {
+            stamp_ns: now_ns(),
+            seq: fresh_seq(),
+            pause: button == Button::Pause,
+            resume: button == Button::Resume,
+            ..Default::default()
+        })?;
+    }
+    println!("{button:?} sent");
+    Ok(())
+}
+
+/// The reset button, for `forkmesh reset` and for the mission runner playing
+/// the operator after an e-stop. Its ports live as long as it does, so a
+/// press is not lost with a publisher dropped before the sequencer read it.
+pub struct ResetButton {
+    buttons: Pub<OperatorCommand>,
+    commands: Pub<MotorCommand>,
+    period: Duration,
+}
+
+impl ResetButton {
+    pub fn new(mesh: &Mesh, cfg: &VehicleConfig) -> Result<Self> {
+        Ok(Self {
+            buttons: mesh.publisher(topics::OPERATOR)?,
+            commands: mesh.publisher(topics::MOTOR_COMMAND)?,
+            period: Duration::from_secs_f64(1.0 / cfg.control.rate_hz),
+        })
+    }
+
+    /// Both halves, the fork held at `fork_m`.
+    pub fn press(&self, fork_m: f64) -> Result<()> {
+        self.tell_sequencer()?;
+        self.pulse_plc(fork_m)
+    }
+
+    /// The sequencer leaves Fault.
+    pub fn tell_sequencer(&self) -> Result<()> {
+        self.buttons.publish(OperatorCommand {
+            stamp_ns: now_ns(),
+            seq: fresh_seq(),
+            reset: true,
+            ..Default::default()
+        })?;
+        Ok(())
+    }
+
+    /// The PLC's own reset: a short manual pulse at standstill, the fork
+    /// held at `fork_m` (never lowered under a load). A plain sleep between
+    /// pulses: iceoryx2 hands a termination signal to the one node that asks
+    /// first, and the caller's loop must be the one to see it.
+    pub fn pulse_plc(&self, fork_m: f64) -> Result<()> {
         for seq in 1..=6u64 {
-            commands.publish(MotorCommand {
+            self.commands.publish(MotorCommand {
                 stamp_ns: now_ns(),
                 source_stamp_ns: now_ns(),
                 seq,
-                fork_m: fork,
+                fork_m,
                 mode: CommandMode::Manual as u8,
                 fault_reset: true,
                 ..Default::default()
             })?;
-            mesh.sleep(period);
+            std::thread::sleep(self.period);
         }
+        Ok(())
     }
-    println!("{button:?} sent");
-    Ok(())
 }
