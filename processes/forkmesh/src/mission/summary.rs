@@ -1,0 +1,635 @@
+//! The mission's record: the runner hands it every plan, sequencer state,
+//! sim truth and vehicle sample it sees, with the time it saw them at; it
+//! keeps the figures and the paths, and says when the mission has ended. No
+//! iceoryx2 and no clock here: plain values in, a [`Summary`] out.
+
+use serde::Serialize;
+use shared::config::Mission;
+use shared::geometry::wrap;
+use shared::map::Map;
+use shared::msg::{
+    self, Plan, PlanStatus, SeqState, SequencerState, SimTruth, StepKind, VehicleState,
+};
+
+/// How the run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum End {
+    /// Every task done.
+    Completed,
+    /// The plan or the sequencer failed, with why.
+    Failed(String),
+    /// `--timeout-s` passed.
+    Timeout(f64),
+    /// SIGINT / SIGTERM.
+    Interrupted,
+    /// The supervisor stopped on its own (an error).
+    MeshStopped(String),
+}
+
+impl End {
+    pub fn completed(&self) -> bool {
+        *self == End::Completed
+    }
+
+    pub fn describe(&self) -> String {
+        match self {
+            End::Completed => "completed".into(),
+            End::Failed(why) => format!("failed: {why}"),
+            End::Timeout(s) => format!("timed out after {s:.0} s"),
+            End::Interrupted => "interrupted".into(),
+            End::MeshStopped(why) => format!("the mesh stopped: {why}"),
+        }
+    }
+}
+
+/// One state of the sequencer's trace.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TraceEntry {
+    pub state: &'static str,
+    /// Since the runner started.
+    pub t_s: f64,
+    /// The sequencer's reason for the transition.
+    pub cause: String,
+}
+
+/// Append `e` unless the trace already ends in that state.
+pub fn push_trace(trace: &mut Vec<TraceEntry>, e: TraceEntry) {
+    if trace.last().is_none_or(|last| last.state != e.state) {
+        trace.push(e);
+    }
+}
+
+/// One travel step of one plan revision: the polyline to drive.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlannedPath {
+    pub task_id: u32,
+    pub revision: u32,
+    pub points: Vec<[f64; 2]>,
+}
+
+/// A point of the driven path and the sequencer's state when it was driven.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DrivenPoint {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub state: SeqState,
+}
+
+/// A pallet's face pose (x, y, heading into the pallet).
+pub type Pose = [f64; 3];
+
+/// The first plan seen of each task: what the mission is measured against.
+#[derive(Debug, Clone, Copy)]
+struct FirstPlan {
+    task_id: u32,
+    path_length_m: f64,
+    lower_bound_s: f64,
+}
+
+/// A restart, from the supervisor's death history.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Restart {
+    pub process: String,
+    /// Since the supervisor started.
+    pub at_s: f64,
+    pub cause: String,
+    /// From the death to ready again; None if it never came back.
+    pub downtime_s: Option<f64>,
+}
+
+/// The sensor periods the run used.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SensorPeriods {
+    pub nav200_poll_ms: u64,
+    pub camera_rate_hz: f64,
+    pub lrf_scan_skip: u8,
+}
+
+/// The machine the run was on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Host {
+    pub nproc: usize,
+    /// /proc/loadavg's 1, 5 and 15 minute figures.
+    pub loadavg_start: [f64; 3],
+    pub loadavg_end: [f64; 3],
+}
+
+/// What the runner knows beside the samples.
+pub struct RunInfo {
+    pub end: End,
+    pub elapsed_s: f64,
+    pub restarts: Vec<Restart>,
+    pub sensors: SensorPeriods,
+    pub host: Host,
+}
+
+/// The mission's JSON summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub mission: String,
+    pub completed: bool,
+    pub end: String,
+    pub tasks_completed: u32,
+    pub tasks_total: u32,
+    /// From the first active plan to the plan saying done.
+    pub mission_time_s: Option<f64>,
+    /// The whole run, the mesh's start included.
+    pub wall_time_s: f64,
+    /// Planned: the first plan of each task, summed.
+    pub path_length_m: f64,
+    /// Integrated from the simulator's truth.
+    pub driven_length_m: f64,
+    /// The first plan of each task's lower bound, summed.
+    pub lower_bound_time_s: f64,
+    /// mission_time_s / lower_bound_time_s.
+    pub time_ratio: Option<f64>,
+    pub collisions: u32,
+    pub pallet_strikes: u32,
+    pub min_clearance_m: Option<f64>,
+    pub pallet_start: Option<Pose>,
+    pub pallet_final: Option<Pose>,
+    /// The pallet's final face pose against the last task's destination station.
+    pub pallet_position_error_m: Option<f64>,
+    pub pallet_heading_error_rad: Option<f64>,
+    pub pallet_height_error_m: Option<f64>,
+    pub fsm_trace: Vec<TraceEntry>,
+    pub replans: u32,
+    pub engage_attempts: u32,
+    pub missed_engagements: u32,
+    pub restarts: Vec<Restart>,
+    pub sensors: SensorPeriods,
+    pub host: Host,
+}
+
+/// A driven point is kept when the vehicle moved this far since the last one
+/// (or the state changed): enough for the picture, small for a long run.
+const KEEP_EVERY_M: f64 = 0.05;
+/// A jump longer than this between two truth samples is a restarted simulator,
+/// not driving.
+const JUMP_M: f64 = 2.0;
+
+#[derive(Default)]
+pub struct Recorder {
+    first_plans: Vec<FirstPlan>,
+    pub paths: Vec<PlannedPath>,
+    plan: Option<Plan>,
+    active_since_s: Option<f64>,
+    done_at_s: Option<f64>,
+    transitions: Option<u64>,
+    pub trace: Vec<TraceEntry>,
+    state: Option<SequencerState>,
+    first_truth: Option<SimTruth>,
+    truth: Option<SimTruth>,
+    collisions: u32,
+    strikes: u32,
+    driven_m: f64,
+    min_clearance_m: Option<f64>,
+    pub driven: Vec<DrivenPoint>,
+    vehicle: Option<VehicleState>,
+}
+
+/// Counter increments, across a restart of the counting process (the
+/// counter starting again from zero).
+fn increment(last: u32, now: u32) -> u32 {
+    if now >= last { now - last } else { now }
+}
+
+impl Recorder {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn plan(&mut self, p: &Plan, t_s: f64) {
+        let status = PlanStatus::from_u8(p.status);
+        if status == PlanStatus::Active {
+            self.active_since_s.get_or_insert(t_s);
+        }
+        if status == PlanStatus::Done && p.tasks_total > 0 && p.tasks_done == p.tasks_total {
+            self.done_at_s.get_or_insert(t_s);
+        }
+        if p.task_id > 0 && p.step_count > 0 {
+            if !self.first_plans.iter().any(|f| f.task_id == p.task_id) {
+                self.first_plans.push(FirstPlan {
+                    task_id: p.task_id,
+                    path_length_m: p.path_length_m,
+                    lower_bound_s: p.lower_bound_s,
+                });
+            }
+            let seen = self
+                .paths
+                .iter()
+                .any(|q| q.task_id == p.task_id && q.revision == p.revision);
+            if !seen {
+                self.paths.extend(travel_paths(p));
+            }
+        }
+        self.plan = Some(*p);
+    }
+
+    pub fn sequencer(&mut self, s: &SequencerState, t_s: f64) {
+        if self.transitions != Some(s.transitions) {
+            let missed = self.transitions.is_some_and(|n| s.transitions > n + 1);
+            if missed {
+                // The state before the last transition, whose own sample
+                // was not seen.
+                push_trace(
+                    &mut self.trace,
+                    TraceEntry {
+                        state: SeqState::from_u8(s.previous).label(),
+                        t_s,
+                        cause: "(transition not seen)".into(),
+                    },
+                );
+            }
+            push_trace(
+                &mut self.trace,
+                TraceEntry {
+                    state: SeqState::from_u8(s.state).label(),
+                    t_s,
+                    cause: msg::text(&s.reason).to_string(),
+                },
+            );
+            self.transitions = Some(s.transitions);
+        }
+        self.state = Some(*s);
+    }
+
+    pub fn truth(&mut self, t: &SimTruth) {
+        if let Some(last) = &self.truth {
+            let step = (t.x_m - last.x_m).hypot(t.y_m - last.y_m);
+            if step < JUMP_M {
+                self.driven_m += step;
+            }
+            self.collisions += increment(last.collisions, t.collisions);
+            self.strikes += increment(last.pallet_strikes, t.pallet_strikes);
+        } else {
+            self.first_truth = Some(*t);
+        }
+        if t.clearance_m.is_finite() {
+            let m = self.min_clearance_m.get_or_insert(t.clearance_m);
+            *m = m.min(t.clearance_m);
+        }
+        let state = self.seq_state();
+        let keep = self.driven.last().is_none_or(|p| {
+            p.state != state || (t.x_m - p.x_m).hypot(t.y_m - p.y_m) >= KEEP_EVERY_M
+        });
+        if keep {
+            self.driven.push(DrivenPoint {
+                x_m: t.x_m,
+                y_m: t.y_m,
+                state,
+            });
+        }
+        self.truth = Some(*t);
+    }
+
+    pub fn vehicle(&mut self, v: &VehicleState) {
+        self.vehicle = Some(*v);
+    }
+
+    pub fn seq_state(&self) -> SeqState {
+        self.state
+            .map_or(SeqState::Idle, |s| SeqState::from_u8(s.state))
+    }
+
+    pub fn last_plan(&self) -> Option<&Plan> {
+        self.plan.as_ref()
+    }
+
+    pub fn last_state(&self) -> Option<&SequencerState> {
+        self.state.as_ref()
+    }
+
+    pub fn last_vehicle(&self) -> Option<&VehicleState> {
+        self.vehicle.as_ref()
+    }
+
+    pub fn collisions(&self) -> u32 {
+        self.collisions
+    }
+
+    pub fn pallet_start(&self) -> Option<Pose> {
+        self.first_truth.as_ref().map(pallet_pose)
+    }
+
+    pub fn pallet_final(&self) -> Option<Pose> {
+        self.truth.as_ref().map(pallet_pose)
+    }
+
+    /// Has the mission ended by itself (done, or failed)?
+    pub fn end(&self) -> Option<End> {
+        if self.done_at_s.is_some() {
+            return Some(End::Completed);
+        }
+        if let Some(p) = self
+            .plan
+            .as_ref()
+            .filter(|p| PlanStatus::from_u8(p.status) == PlanStatus::Failed)
+        {
+            return Some(End::Failed(format!(
+                "plan of task {}: {}",
+                p.task_id,
+                msg::text(&p.reason)
+            )));
+        }
+        if let Some(s) = self
+            .state
+            .as_ref()
+            .filter(|s| SeqState::from_u8(s.state) == SeqState::Failed)
+        {
+            return Some(End::Failed(format!(
+                "sequencer, task {} step {}: {}",
+                s.task_id,
+                s.step_index,
+                msg::text(&s.reason)
+            )));
+        }
+        None
+    }
+
+    pub fn summary(&self, mission: &Mission, map: &Map, run: RunInfo) -> Summary {
+        let path_length_m = self.first_plans.iter().map(|f| f.path_length_m).sum();
+        let lower_bound_time_s = self.first_plans.iter().map(|f| f.lower_bound_s).sum();
+        let mission_time_s = self.active_since_s.zip(self.done_at_s).map(|(a, d)| d - a);
+        let destination = mission
+            .tasks
+            .last()
+            .and_then(|t| map.station(&t.to))
+            .map(|s| ([s.x_m, s.y_m, s.theta_rad], s.z_m));
+        let placed = destination
+            .zip(self.truth.as_ref())
+            .map(|((goal, z), t)| pallet_error(pallet_pose(t), goal, t.pallet_z_m - z));
+        let plan = self.plan.as_ref();
+        let state = self.state.as_ref();
+        Summary {
+            mission: mission.name.clone(),
+            completed: run.end.completed(),
+            end: run.end.describe(),
+            tasks_completed: plan.map_or(0, |p| p.tasks_done),
+            tasks_total: plan.map_or(mission.tasks.len() as u32, |p| p.tasks_total),
+            mission_time_s,
+            wall_time_s: run.elapsed_s,
+            path_length_m,
+            driven_length_m: self.driven_m,
+            lower_bound_time_s,
+            time_ratio: mission_time_s.and_then(|t| ratio(t, lower_bound_time_s)),
+            collisions: self.collisions,
+            pallet_strikes: self.strikes,
+            min_clearance_m: self.min_clearance_m,
+            pallet_start: self.pallet_start(),
+            pallet_final: self.pallet_final(),
+            pallet_position_error_m: placed.map(|e| e.0),
+            pallet_heading_error_rad: placed.map(|e| e.1),
+            pallet_height_error_m: placed.map(|e| e.2),
+            fsm_trace: self.trace.clone(),
+            replans: plan.map_or(0, |p| p.replans),
+            engage_attempts: state.map_or(0, |s| s.engage_attempts),
+            missed_engagements: state.map_or(0, |s| s.missed_engagements),
+            restarts: run.restarts,
+            sensors: run.sensors,
+            host: run.host,
+        }
+    }
+}
+
+fn pallet_pose(t: &SimTruth) -> Pose {
+    [t.pallet_x_m, t.pallet_y_m, t.pallet_theta_rad]
+}
+
+/// (position, |heading|, height) error of a pallet's face pose against a
+/// station's; the heading wrapped to (-pi, pi] first.
+pub fn pallet_error(pallet: Pose, station: Pose, dz_m: f64) -> (f64, f64, f64) {
+    let dp = (pallet[0] - station[0]).hypot(pallet[1] - station[1]);
+    let dtheta = wrap(pallet[2] - station[2]).abs();
+    (dp, dtheta, dz_m)
+}
+
+/// `time / lower_bound`, when the bound is a positive number.
+pub fn ratio(time_s: f64, lower_bound_s: f64) -> Option<f64> {
+    (lower_bound_s.is_finite() && lower_bound_s > 0.0).then(|| time_s / lower_bound_s)
+}
+
+/// The polylines of a plan's travel steps: the via points, then the goal.
+fn travel_paths(p: &Plan) -> Vec<PlannedPath> {
+    p.steps()
+        .iter()
+        .filter(|s| StepKind::from_u8(s.kind) == StepKind::Travel)
+        .map(|s| {
+            let n = usize::from(s.via_count).min(msg::MAX_VIA_POINTS);
+            let mut points: Vec<[f64; 2]> = (0..n).map(|i| [s.via_x_m[i], s.via_y_m[i]]).collect();
+            let goal = [s.goal_x_m, s.goal_y_m];
+            if points.last() != Some(&goal) {
+                points.push(goal);
+            }
+            PlannedPath {
+                task_id: p.task_id,
+                revision: p.revision,
+                points,
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::msg::{MAX_STEPS, PlanStep};
+    use std::f64::consts::{FRAC_PI_2, PI};
+
+    fn plan(task_id: u32, revision: u32, status: PlanStatus, lb: f64, len: f64) -> Plan {
+        let mut p = Plan {
+            task_id,
+            revision,
+            status: status as u8,
+            step_count: 1,
+            tasks_total: 1,
+            path_length_m: len,
+            lower_bound_s: lb,
+            steps: [PlanStep::default(); MAX_STEPS],
+            ..Default::default()
+        };
+        p.steps[0].kind = StepKind::Travel as u8;
+        p.steps[0].via_count = 2;
+        p.steps[0].via_x_m[..2].copy_from_slice(&[0.0, 5.0]);
+        p.steps[0].via_y_m[..2].copy_from_slice(&[0.0, 0.0]);
+        p.steps[0].goal_x_m = 5.0;
+        p.steps[0].goal_y_m = 2.0;
+        p
+    }
+
+    fn seq(transitions: u64, state: SeqState, previous: SeqState, why: &str) -> SequencerState {
+        let mut s = SequencerState {
+            transitions,
+            state: state as u8,
+            previous: previous as u8,
+            ..Default::default()
+        };
+        msg::set_text(&mut s.reason, why);
+        s
+    }
+
+    fn truth(x: f64, collisions: u32, clearance: f64) -> SimTruth {
+        SimTruth {
+            x_m: x,
+            collisions,
+            clearance_m: clearance,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn the_trace_drops_repeats_and_notes_a_missed_transition() {
+        let mut r = Recorder::new();
+        r.sequencer(&seq(0, SeqState::Idle, SeqState::Idle, ""), 0.0);
+        // The periodic sample repeats the state: no new entry.
+        r.sequencer(&seq(0, SeqState::Idle, SeqState::Idle, ""), 0.2);
+        r.sequencer(&seq(1, SeqState::Planning, SeqState::Idle, "plan 1"), 1.0);
+        // Two transitions in one go: the one in between shows as `previous`.
+        r.sequencer(
+            &seq(
+                3,
+                SeqState::CollisionAvoidance,
+                SeqState::PathTracking,
+                "OB",
+            ),
+            2.0,
+        );
+        let states: Vec<_> = r.trace.iter().map(|e| e.state).collect();
+        assert_eq!(
+            states,
+            ["idle", "planning", "path-tracking", "collision-avoidance"]
+        );
+        assert_eq!(r.trace[1].cause, "plan 1");
+        assert_eq!(r.trace[3].cause, "OB");
+        let mut t = r.trace.clone();
+        push_trace(
+            &mut t,
+            TraceEntry {
+                state: "collision-avoidance",
+                t_s: 3.0,
+                cause: String::new(),
+            },
+        );
+        assert_eq!(t.len(), 4);
+    }
+
+    #[test]
+    fn pallet_heading_error_is_wrapped() {
+        let (dp, dth, dz) = pallet_error([3.0, 4.0, PI - 0.01], [0.0, 0.0, -PI + 0.01], 0.02);
+        assert!((dp - 5.0).abs() < 1e-12);
+        assert!((dth - 0.02).abs() < 1e-9, "{dth}");
+        assert_eq!(dz, 0.02);
+        let (_, dth, _) = pallet_error([0.0, 0.0, -FRAC_PI_2], [0.0, 0.0, 3.0 * FRAC_PI_2], 0.0);
+        assert!(dth < 1e-4, "{dth}");
+    }
+
+    #[test]
+    fn time_ratio_needs_a_positive_bound() {
+        assert_eq!(ratio(150.0, 100.0), Some(1.5));
+        assert_eq!(ratio(150.0, 0.0), None);
+        assert_eq!(ratio(150.0, f64::NAN), None);
+    }
+
+    #[test]
+    fn first_plan_per_task_counts_and_done_ends_the_mission() {
+        let mut r = Recorder::new();
+        r.plan(&plan(0, 0, PlanStatus::Idle, 0.0, 0.0), 0.5);
+        assert_eq!(r.end(), None);
+        r.plan(&plan(1, 1, PlanStatus::Active, 100.0, 60.0), 2.0);
+        // A replan: a new revision is drawn but does not change the bound.
+        r.plan(&plan(1, 2, PlanStatus::Active, 130.0, 80.0), 40.0);
+        r.plan(&plan(1, 2, PlanStatus::Active, 130.0, 80.0), 41.0);
+        assert_eq!(r.paths.len(), 2);
+        assert_eq!(r.paths[0].points, [[0.0, 0.0], [5.0, 0.0], [5.0, 2.0]]);
+        let mut done = plan(1, 2, PlanStatus::Done, 130.0, 80.0);
+        done.tasks_done = 1;
+        done.replans = 1;
+        r.plan(&done, 152.0);
+        assert_eq!(r.end(), Some(End::Completed));
+        let s = r.summary(&mission(), &map(), run(End::Completed));
+        assert_eq!(s.path_length_m, 60.0);
+        assert_eq!(s.lower_bound_time_s, 100.0);
+        assert_eq!(s.mission_time_s, Some(150.0));
+        assert_eq!(s.time_ratio, Some(1.5));
+        assert_eq!((s.tasks_completed, s.tasks_total, s.replans), (1, 1, 1));
+        assert!(s.completed);
+    }
+
+    #[test]
+    fn failures_end_the_mission_with_their_reason() {
+        let mut r = Recorder::new();
+        r.sequencer(
+            &seq(5, SeqState::Failed, SeqState::Engaging, "missed twice"),
+            9.0,
+        );
+        assert!(matches!(r.end(), Some(End::Failed(why)) if why.contains("missed twice")));
+        let mut r = Recorder::new();
+        let mut p = plan(1, 3, PlanStatus::Failed, 1.0, 1.0);
+        msg::set_text(&mut p.reason, "replan failed: no route");
+        r.plan(&p, 3.0);
+        assert!(matches!(r.end(), Some(End::Failed(why)) if why.contains("no route")));
+    }
+
+    #[test]
+    fn truth_gives_length_collisions_and_clearance() {
+        let mut r = Recorder::new();
+        r.truth(&truth(0.0, 2, 1.0));
+        r.truth(&truth(1.0, 2, 0.4));
+        r.truth(&truth(2.5, 3, 0.6));
+        // The simulator restarts: back at the start, counters from zero.
+        r.truth(&truth(-20.0, 0, 2.0));
+        r.truth(&truth(-19.0, 1, 2.0));
+        let s = r.summary(&mission(), &map(), run(End::Interrupted));
+        assert!((s.driven_length_m - 3.5).abs() < 1e-12);
+        assert_eq!(s.collisions, 2);
+        assert_eq!(s.min_clearance_m, Some(0.4));
+        assert!(!s.completed);
+        assert_eq!(s.mission_time_s, None);
+        // The pallet (at the origin in these samples) against station `drop`.
+        assert!((s.pallet_position_error_m.unwrap() - 5.0).abs() < 1e-12);
+        assert_eq!(s.pallet_height_error_m, Some(-0.4));
+    }
+
+    fn mission() -> Mission {
+        toml_mission("name = \"t\"\n[[task]]\npallet = \"P1\"\nfrom = \"a\"\nto = \"drop\"\n")
+    }
+
+    fn toml_mission(text: &str) -> Mission {
+        let src = shared::config::Source::from_text(std::path::Path::new("m.toml"), text);
+        src.parse(&[]).unwrap()
+    }
+
+    fn map() -> Map {
+        let text = r#"
+name = "t"
+start = { name = "home", x_m = 1.0, y_m = 1.0, theta_rad = 0.0 }
+walls = [{ name = "box", points = [[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]] }]
+via_points = [{ name = "v1", x_m = 1.0, y_m = 1.0 }, { name = "v2", x_m = 8.0, y_m = 1.0 }]
+edges = [["v1", "v2"]]
+stations = [
+  { name = "a", x_m = 9.0, y_m = 3.0, theta_rad = 0.0 },
+  { name = "drop", x_m = 3.0, y_m = 4.0, theta_rad = 1.5708, z_m = 0.4 },
+]
+"#;
+        let src = shared::config::Source::from_text(std::path::Path::new("t.toml"), text);
+        src.parse(&[]).unwrap()
+    }
+
+    fn run(end: End) -> RunInfo {
+        RunInfo {
+            end,
+            elapsed_s: 200.0,
+            restarts: Vec::new(),
+            sensors: SensorPeriods {
+                nav200_poll_ms: 100,
+                camera_rate_hz: 2.0,
+                lrf_scan_skip: 0,
+            },
+            host: Host {
+                nproc: 2,
+                loadavg_start: [0.0; 3],
+                loadavg_end: [0.0; 3],
+            },
+        }
+    }
+}
