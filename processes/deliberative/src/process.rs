@@ -367,9 +367,13 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let mut core = Deliberative::new(planner);
     if let Some(m) = &mission {
         tracing::info!("mission `{}`: {} task(s)", m.name, m.tasks.len());
-        for t in &m.tasks {
-            core.submit(t.clone())
-                .with_context(|| format!("mission `{}`: task {t:?}", m.name))?;
+        for (i, t) in m.tasks.iter().enumerate() {
+            // A task it cannot do is refused and said so, not a crash (a
+            // restart would only refuse it again).
+            if let Err(e) = core.submit(t.clone()) {
+                tracing::error!("mission `{}`: task {} refused: {e}", m.name, i + 1);
+                core.reason = format!("mission task {} refused: {e}", i + 1);
+            }
         }
     }
     let mesh = Mesh::open("deliberative", domain)?;

@@ -93,6 +93,8 @@ pub struct Sequencer {
     engage_attempts: u32,
     missed_engagements: u32,
     fault: Option<FaultCause>,
+    /// The PLC has been ready (armed) at least once.
+    seen_ready: bool,
     /// The operator pressed reset (seen, not yet acted on).
     reset_pressed: bool,
     paused_by_operator: bool,
@@ -176,6 +178,7 @@ impl Sequencer {
             engage_attempts: 0,
             missed_engagements: 0,
             fault: None,
+            seen_ready: false,
             reset_pressed: false,
             paused_by_operator: false,
             operator_seq: 0,
@@ -460,16 +463,23 @@ impl Sequencer {
     fn hold(&mut self, inp: &Inputs) -> bool {
         let now = inp.now_ns;
         let v = inp.vehicle;
-        let safety = v.is_some_and(|v| v.estop || v.bumpers != 0);
         let tripped = v.is_some_and(|v| v.watchdog_tripped);
+        // The PLC latches a bumper or e-stop: once it has been ready, "not
+        // ready and not tripped" is such a latch, even after the contact
+        // itself (a few milliseconds) has passed between two reads.
+        let latched = self.seen_ready && v.is_some_and(|v| !v.ready && !v.watchdog_tripped);
+        let safety = v.is_some_and(|v| v.estop || v.bumpers != 0) || latched;
+        if v.is_some_and(|v| v.ready) {
+            self.seen_ready = true;
+        }
         let armed = v.is_some_and(|v| v.ready && !v.estop && v.bumpers == 0);
         let was_active = is_active(self.state);
         // Enter.
         if safety && self.fault != Some(FaultCause::Safety) {
             let what = match v {
                 Some(v) if v.estop => "e-stop pressed".to_string(),
-                Some(v) => format!("bumper (status {:#04b})", v.bumpers),
-                None => String::new(),
+                Some(v) if v.bumpers != 0 => format!("bumper (status {:#04b})", v.bumpers),
+                _ => "the PLC latched a bumper or the e-stop".to_string(),
             };
             self.reset_pressed = false;
             self.enter_hold(now, SeqState::Fault, format!("{what}: held until reset"));
