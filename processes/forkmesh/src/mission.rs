@@ -499,8 +499,9 @@ fn report(s: &Summary, json: &Path, svg: &Path) -> String {
     row(
         "pallet",
         format!(
-            "{} off, heading {}, height {}",
+            "{} off station `{}`, heading {}, height {}",
             opt(s.pallet_position_error_m, "m", 3),
+            s.pallet_destination.as_deref().unwrap_or("-"),
             opt(s.pallet_heading_error_rad, "rad", 3),
             opt(s.pallet_height_error_m, "m", 3)
         ),

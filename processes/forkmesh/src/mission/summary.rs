@@ -148,7 +148,9 @@ pub struct Summary {
     pub min_clearance_m: Option<f64>,
     pub pallet_start: Option<Pose>,
     pub pallet_final: Option<Pose>,
-    /// The pallet's final face pose against the last task's destination station.
+    /// The last task's destination station.
+    pub pallet_destination: Option<String>,
+    /// The pallet's final face pose against that station's.
     pub pallet_position_error_m: Option<f64>,
     pub pallet_heading_error_rad: Option<f64>,
     pub pallet_height_error_m: Option<f64>,
@@ -228,10 +230,14 @@ impl Recorder {
 
     pub fn sequencer(&mut self, s: &SequencerState, t_s: f64) {
         if self.transitions != Some(s.transitions) {
-            let missed = self.transitions.is_some_and(|n| s.transitions > n + 1);
+            // More than one transition since the last sample (or any before
+            // the first one seen): the state before the last one shows as
+            // `previous`, its own sample was not seen.
+            let missed = match self.transitions {
+                Some(n) => s.transitions > n + 1,
+                None => s.transitions > 0,
+            };
             if missed {
-                // The state before the last transition, whose own sample
-                // was not seen.
                 push_trace(
                     &mut self.trace,
                     TraceEntry {
@@ -378,6 +384,7 @@ impl Recorder {
             min_clearance_m: self.min_clearance_m,
             pallet_start: self.pallet_start(),
             pallet_final: self.pallet_final(),
+            pallet_destination: mission.tasks.last().map(|t| t.to.clone()),
             pallet_position_error_m: placed.map(|e| e.0),
             pallet_heading_error_rad: placed.map(|e| e.1),
             pallet_height_error_m: placed.map(|e| e.2),
@@ -499,6 +506,12 @@ mod tests {
             states,
             ["idle", "planning", "path-tracking", "collision-avoidance"]
         );
+        // A runner that first sees the sequencer after its first transition
+        // still gets the state it left.
+        let mut late = Recorder::new();
+        late.sequencer(&seq(1, SeqState::Planning, SeqState::Idle, "plan 1"), 1.0);
+        let states: Vec<_> = late.trace.iter().map(|e| e.state).collect();
+        assert_eq!(states, ["idle", "planning"]);
         assert_eq!(r.trace[1].cause, "plan 1");
         assert_eq!(r.trace[3].cause, "OB");
         let mut t = r.trace.clone();
