@@ -411,6 +411,8 @@ pub enum ActionMode {
     Avoid = 3,
     /// Stand still and move the fork to `fork_m`.
     Fork = 4,
+    /// Turn nearly on the spot to face `goal_theta_rad` (a via point behind).
+    Turn = 5,
 }
 
 impl ActionMode {
@@ -420,6 +422,7 @@ impl ActionMode {
             2 => Self::Path,
             3 => Self::Avoid,
             4 => Self::Fork,
+            5 => Self::Turn,
             _ => Self::Idle,
         }
     }
@@ -788,6 +791,8 @@ pub enum SeqState {
     Done = 13,
     /// The task cannot go on (see the reason).
     Failed = 14,
+    /// Turning to face a via point behind before path tracking.
+    Turning = 15,
 }
 
 impl SeqState {
@@ -809,6 +814,7 @@ impl SeqState {
             Paused,
             Done,
             Failed,
+            Turning,
         ]
         .get(usize::from(v))
         .copied()
@@ -832,6 +838,7 @@ impl SeqState {
             Self::Paused => "paused",
             Self::Done => "done",
             Self::Failed => "failed",
+            Self::Turning => "turning",
         }
     }
 }

@@ -55,6 +55,10 @@ pub enum ActionGoal {
     Fork {
         height_m: f64,
     },
+    /// Turn nearly on the spot to `heading`.
+    Turn {
+        heading: f64,
+    },
 }
 
 /// How an action is run besides its goal.
@@ -76,6 +80,7 @@ impl ActionLimits {
 enum Active {
     Idle,
     Fork(f64),
+    Turn(crate::control::turn::Turn),
     Config(ConfigurationControl),
     Path(PathTracker),
     Avoid(CollisionAvoidance),
@@ -176,6 +181,7 @@ impl ActionCore {
                 self.fork_m = Some(*height_m);
                 Active::Fork(*height_m)
             }
+            ActionGoal::Turn { heading } => Active::Turn(crate::control::turn::Turn::new(*heading)),
             ActionGoal::Configuration { goal, direction } => {
                 Active::Config(ConfigurationControl::new(*goal, *direction))
             }
@@ -276,6 +282,12 @@ impl ActionCore {
                 st.distance_m = err;
                 (Command::ZERO, CommandMode::Auto)
             }
+            (Active::Turn(t), Some(pose)) => {
+                let o = t.step(p, pose, steer, dt);
+                st.reached = o.reached;
+                st.distance_m = o.error_rad.abs();
+                (o.command, CommandMode::Auto)
+            }
             (Active::Config(c), Some(pose)) => {
                 let o = c.step(p, pose, steer, dt);
                 st.reached = o.reached;
@@ -319,6 +331,7 @@ impl ActionCore {
             (active, _) => {
                 match active {
                     Active::Config(c) => c.limiter_mut().reset(Command::ZERO),
+                    Active::Turn(t) => t.limiter_mut().reset(Command::ZERO),
                     Active::Avoid(a) => a.limiter_mut().reset(Command::ZERO),
                     _ => {}
                 }
@@ -379,6 +392,9 @@ pub fn goal_of(c: &shared::msg::ActionCommand) -> anyhow::Result<ActionGoal> {
             anyhow::ensure!(c.fork_m.is_finite(), "a fork action needs a height");
             ActionGoal::Fork { height_m: c.fork_m }
         }
+        ActionMode::Turn => ActionGoal::Turn {
+            heading: c.goal_theta_rad,
+        },
     })
 }
 

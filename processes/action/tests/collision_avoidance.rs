@@ -7,6 +7,7 @@
 
 mod common;
 
+use action::control::avoidance::relevant_obstacles;
 use action::control::{CollisionAvoidance, ControlParams, NavigationFunction, Obstacle, Pose2};
 use action::offline::{LawKind, ObstacleSource, run};
 use rand::{Rng, SeedableRng, rngs::StdRng};
@@ -109,8 +110,9 @@ fn layouts(p: &ControlParams) -> Vec<Layout> {
 }
 
 /// The law against the pure kinematics (1)-(3): exact pose, the set-points
-/// applied at once and held for the control period, V of the true disks
-/// checked every millisecond.
+/// applied at once and held for the control period, V of the true disks the
+/// law takes into account in that period ([`relevant_obstacles`]) checked
+/// every millisecond; clearance against every disk.
 #[test]
 fn along_the_kinematics_v_never_increases() {
     let cfg = common::config();
@@ -120,17 +122,18 @@ fn along_the_kinematics_v_never_increases() {
     let mut min_clear = f64::INFINITY;
     let substeps = (p.period_s / 1e-3).round() as usize;
     for l in layouts(&p) {
-        let nf = NavigationFunction {
-            goal: l.to,
-            obstacles: &l.obstacles,
-            radius_m: p.radius_m,
-            kappa: p.kappa,
-        };
         let mut law = CollisionAvoidance::new(l.to);
         let mut s = l.from;
-        let mut v_prev = nf.value(s).unwrap();
         let mut steer = 0.0;
         for _ in 0..(60.0 / p.period_s) as usize {
+            let relevant = relevant_obstacles(&p, s, l.to, &l.obstacles);
+            let nf = NavigationFunction {
+                goal: l.to,
+                obstacles: &relevant,
+                radius_m: p.radius_m,
+                kappa: p.kappa,
+            };
+            let mut v_prev = nf.value(s).unwrap();
             let o = law.step(&p, s, Some(steer), &l.obstacles, p.period_s);
             if o.reached {
                 reached += 1;

@@ -116,6 +116,9 @@ pub struct Output {
     pub transitions: Vec<SequencerState>,
 }
 
+/// A via point more than this off the heading is behind: turn to it first.
+const BEHIND_RAD: f64 = 1.75;
+
 /// A back-out that has not ended by then is given up (the route goes on).
 const BACKOUT_TIMEOUT_S: f64 = 15.0;
 
@@ -555,6 +558,10 @@ impl Sequencer {
             | SeqState::CollisionAvoidance
             | SeqState::ConfigurationControl => self.travel(inp, &step, st),
             SeqState::Measuring => self.measure(inp, &step),
+            SeqState::Turning if st.is_some_and(|s| s.reached) => {
+                self.path_from_here(now, &step);
+                self.go(SeqState::PathTracking, "facing the next via point");
+            }
             SeqState::Engaging | SeqState::Retreating | SeqState::Placing
                 if st.is_some_and(|s| s.reached) =>
             {
@@ -684,6 +691,19 @@ impl Sequencer {
         usize::from(step.via_count).saturating_sub(1)
     }
 
+    /// The heading to the next via point when it lies behind a vehicle that
+    /// is to travel forward.
+    fn behind(&self, step: &PlanStep) -> Option<f64> {
+        let pose = self.last_pose?;
+        let (x, y) = Self::via(step, self.via_index);
+        let heading = (y - pose.y).atan2(x - pose.x);
+        let far = (x - pose.x).hypot(y - pose.y) > 0.5;
+        (step.direction == direction::FORWARD
+            && far
+            && wrap(heading - pose.theta).abs() > BEHIND_RAD)
+            .then_some(heading)
+    }
+
     /// Path tracking from the vehicle through the via points still ahead.
     fn path_from_here(&mut self, now_ns: u64, step: &PlanStep) {
         let Some(pose) = self.last_pose else {
@@ -779,8 +799,20 @@ impl Sequencer {
                 if from == SeqState::CollisionAvoidance && fx.next_via_point {
                     self.via_index = (self.via_index + 1).min(last);
                 }
-                self.path_from_here(now, step);
-                self.go(next, cause);
+                match self.behind(step) {
+                    Some(heading) => {
+                        // The forward laws cannot turn toward a point behind.
+                        self.issue(now, ActionMode::Turn, |c| c.goal_theta_rad = heading);
+                        self.go(
+                            SeqState::Turning,
+                            format!("{cause}: the next via point is behind, turning"),
+                        );
+                    }
+                    None => {
+                        self.path_from_here(now, step);
+                        self.go(next, cause);
+                    }
+                }
             }
             SeqState::CollisionAvoidance => {
                 if from == SeqState::CollisionAvoidance && fx.next_via_point {

@@ -89,6 +89,37 @@ use serde::Serialize;
 use shared::geometry::wrap;
 use shared::model::kinematics;
 
+/// Obstacles farther than this (beyond r + r_i) from both the vehicle and
+/// the straight line to the goal are left out of (16).
+pub const RELEVANT_M: f64 = 1.0;
+
+/// The obstacles the law puts into (16): those near the vehicle or near the
+/// straight way to the goal. Every disk enters G and B as a factor, so the
+/// walls of an aisle (rows of disks to the laser, metres to the side) flatten
+/// V along the aisle into local minima that have nothing to do with the
+/// obstacle in the way: with them, a box beside the way of a 7 m aisle
+/// stalled the descent in every layout tried; without them it is passed.
+/// The set changes as the vehicle moves, as the scan's set always does
+/// (obstacles come into range and view); between changes dV/dt <= 0 holds as
+/// derived, and the barrier guards every disk near the vehicle.
+pub fn relevant_obstacles(
+    p: &ControlParams,
+    pose: Pose2,
+    goal: Pose2,
+    obstacles: &[Obstacle],
+) -> Vec<Obstacle> {
+    let way = [pose.x, pose.y, goal.x, goal.y];
+    obstacles
+        .iter()
+        .filter(|o| {
+            let reach = p.radius_m + o.r_m + RELEVANT_M;
+            (o.x_m - pose.x).hypot(o.y_m - pose.y) < reach
+                || shared::geometry::point_segment(o.x_m, o.y_m, &way) < reach
+        })
+        .copied()
+        .collect()
+}
+
 /// An obstacle disk (x_i, y_i, r_i).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Obstacle {
@@ -447,6 +478,8 @@ impl CollisionAvoidance {
         obstacles: &[Obstacle],
         dt: f64,
     ) -> AvoidOutput {
+        let relevant = relevant_obstacles(p, pose, self.goal, obstacles);
+        let obstacles = relevant.as_slice();
         let dt = if dt.is_finite() && dt > 0.0 {
             dt
         } else {
@@ -825,6 +858,8 @@ mod tests {
             let o = ca.step(&p, pose, Some(steer0), &obs, p.period_s);
             assert!(o.command.is_finite() && o.command.v_mps.abs() <= p.v_max_mps);
             assert!(o.command.steer_rad.abs() <= p.steer_max_rad + 1e-12);
+            // The law's own V: of the obstacles it takes into account.
+            let obs = relevant_obstacles(&p, pose, goal, &obs);
             let nf = ca.navigation_function(&p, &obs);
             if let Some(g) = nf.gradient(pose) {
                 let (a, b) = (g.ds, g.dtheta / p.wheelbase_m);

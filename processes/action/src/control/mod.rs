@@ -39,6 +39,7 @@ pub mod estimator;
 pub mod nav;
 pub mod obstacles;
 pub mod path;
+pub mod turn;
 
 pub use avoidance::{AvoidOutput, CollisionAvoidance, NavigationFunction, Obstacle};
 pub use configuration::{ConfigOutput, ConfigurationControl, choose_direction};

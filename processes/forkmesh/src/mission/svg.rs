@@ -42,7 +42,7 @@ impl Phase {
             PathTracking => Phase::PathTracking,
             CollisionAvoidance => Phase::CollisionAvoidance,
             ConfigurationControl => Phase::ConfigurationControl,
-            Planning => Phase::Planning,
+            Planning | Turning => Phase::Planning,
             Measuring | Engaging => Phase::MeasuringEngaging,
             ForkUp | ForkDown => Phase::Fork,
             Retreating | Placing => Phase::RetreatingPlacing,

@@ -1,0 +1,134 @@
+//! Turning on the spot: not one of the paper's laws, the manoeuvre a
+//! rear-steered truck uses to face a via point behind it. At full lock
+//! (delta_max = 1.3 rad) O_b moves at v cos(delta) (0.27 v) while the body turns
+//! at theta' = -(v / l) sin(delta): it pivots about a point l / tan(delta)
+//! (0.33 m) from O_b, and the rear sweeps a circle of about its length. The
+//! forward laws cannot turn toward a goal behind them (their speed is
+//! k1 rho cos(alpha) <= 0 there), so the sequencer turns first and then
+//! tracks the path.
+//!
+//! Steering: delta = -sign(e) 0.95 delta_max for a heading error e (a
+//! positive e needs theta' > 0, that is sin(delta) < 0 with v > 0); speed
+//! k_turn |e| within [v_min, V_TURN_MPS], the wheel reaching its angle first.
+//! Done within TURN_TOLERANCE_RAD; the path tracker takes the rest.
+
+use super::{Command, ControlParams, Limiter, Pose2};
+use shared::geometry::wrap;
+
+/// Top wheel speed while turning (the rear swings at about twice O_b's speed).
+pub const V_TURN_MPS: f64 = 0.4;
+/// Wheel speed per radian of heading error.
+pub const K_TURN: f64 = 0.6;
+pub const TURN_TOLERANCE_RAD: f64 = 0.087;
+
+#[derive(Debug, Clone)]
+pub struct Turn {
+    heading: f64,
+    limiter: Limiter,
+    reached: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TurnOutput {
+    pub command: Command,
+    pub reached: bool,
+    pub error_rad: f64,
+}
+
+impl Turn {
+    pub fn new(heading: f64) -> Self {
+        Self {
+            heading,
+            limiter: Limiter::new(),
+            reached: false,
+        }
+    }
+
+    pub fn limiter_mut(&mut self) -> &mut Limiter {
+        &mut self.limiter
+    }
+
+    pub fn step(
+        &mut self,
+        p: &ControlParams,
+        pose: Pose2,
+        measured_steer: Option<f64>,
+        dt: f64,
+    ) -> TurnOutput {
+        let e = wrap(self.heading - pose.theta);
+        if !e.is_finite() {
+            return TurnOutput {
+                command: self.limiter.stop(p, dt),
+                reached: false,
+                error_rad: e,
+            };
+        }
+        if e.abs() < TURN_TOLERANCE_RAD {
+            self.reached = true;
+        }
+        if self.reached {
+            return TurnOutput {
+                command: self.limiter.stop(p, dt),
+                reached: true,
+                error_rad: e,
+            };
+        }
+        let raw = Command {
+            v_mps: (K_TURN * e.abs()).clamp(p.v_min_mps, V_TURN_MPS.min(p.v_max_mps)),
+            steer_rad: -e.signum() * 0.95 * p.steer_max_rad,
+        };
+        TurnOutput {
+            command: self.limiter.apply_steer_first(raw, measured_steer, p, dt),
+            reached: false,
+            error_rad: e,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::testutil::params;
+    use shared::model::kinematics;
+
+    /// Closed loop on the kinematics with the wheel following the set-point
+    /// at the steering rate limit.
+    fn run(theta0: f64, heading: f64) -> (Pose2, f64, bool) {
+        let p = params();
+        let mut t = Turn::new(heading);
+        let mut pose = Pose2::new(0.0, 0.0, theta0);
+        let mut steer = 0.0;
+        let mut travel: f64 = 0.0;
+        for _ in 0..2000 {
+            let o = t.step(&p, pose, Some(steer), p.period_s);
+            if o.reached {
+                return (pose, travel, true);
+            }
+            let ds = p.steer_rate_max_radps * p.period_s;
+            steer += (o.command.steer_rad - steer).clamp(-ds, ds);
+            // Euler in 1 ms steps along (1)-(3).
+            for _ in 0..50 {
+                let (dx, dy, dth) = kinematics(pose.theta, o.command.v_mps, steer, p.wheelbase_m);
+                pose = Pose2::new(
+                    pose.x + dx * 1e-3,
+                    pose.y + dy * 1e-3,
+                    pose.theta + dth * 1e-3,
+                );
+            }
+            travel = travel.max(pose.x.hypot(pose.y));
+        }
+        (pose, travel, false)
+    }
+
+    #[test]
+    fn it_turns_round_either_way_nearly_on_the_spot() {
+        for (from, to) in [(0.0, 3.1), (0.0, -3.1), (1.0, -1.0), (-2.5, 2.5)] {
+            let (pose, travel, reached) = run(from, to);
+            assert!(reached, "{from} -> {to}: {pose:?}");
+            assert!(wrap(pose.theta - to).abs() < TURN_TOLERANCE_RAD + 0.02);
+            // O_b stays within a small circle: l / tan(0.95 delta_max) and the
+            // steering transients.
+            assert!(travel < 1.2, "{from} -> {to}: O_b moved {travel:.2} m");
+        }
+    }
+}
