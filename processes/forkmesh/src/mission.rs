@@ -383,6 +383,8 @@ impl Progress {
         let line = progress_line(elapsed.as_secs_f64(), rec);
         let mut err = std::io::stderr().lock();
         if self.tty {
+            // Cut to the terminal's width: a wrapped line is not redrawn in place.
+            let line: String = line.chars().take(terminal_columns()).collect();
             let _ = write!(err, "\r{line}\x1b[K");
             self.drawn = true;
         } else {
@@ -397,6 +399,23 @@ impl Progress {
             let _ = writeln!(std::io::stderr());
             self.drawn = false;
         }
+    }
+}
+
+/// The width of the terminal on stderr (80 when it cannot be told).
+fn terminal_columns() -> usize {
+    let mut size = libc::winsize {
+        ws_row: 0,
+        ws_col: 0,
+        ws_xpixel: 0,
+        ws_ypixel: 0,
+    };
+    // SAFETY: TIOCGWINSZ writes a winsize into the struct we own.
+    let ok = unsafe { libc::ioctl(libc::STDERR_FILENO, libc::TIOCGWINSZ, &mut size) } == 0;
+    if ok && size.ws_col > 0 {
+        usize::from(size.ws_col) - 1
+    } else {
+        80
     }
 }
 
