@@ -111,6 +111,9 @@ pub struct ActionCore {
     base: ControlParams,
     params: ControlParams,
     fork_tolerance_m: f64,
+    /// While turning on the spot the body sweeps a circle of this radius
+    /// about O_b: nothing the laser sees or remembers may be inside it.
+    sweep_m: f64,
     /// The fork set-point of the running action (None: latch the measured
     /// height at the next step).
     fork_m: Option<f64>,
@@ -142,6 +145,7 @@ impl ActionCore {
             base: params.clone(),
             params,
             fork_tolerance_m: cfg.mission.fork_tolerance_m,
+            sweep_m: crate::control::turn::sweep_radius(cfg),
             fork_m: None,
             pose_deadline_ns: cfg.control.pose_deadline_ms * 1_000_000,
             scan_deadline_ns: cfg.control.scan_deadline_ms * 1_000_000,
@@ -283,10 +287,20 @@ impl ActionCore {
                 (Command::ZERO, CommandMode::Auto)
             }
             (Active::Turn(t), Some(pose)) => {
+                let r = self.sweep_m;
+                let inside = |x: f64, y: f64, rad: f64| (x - pose.x).hypot(y - pose.y) - rad < r;
+                let blocked = self.obstacles.iter().any(|o| inside(o.x_m, o.y_m, o.r_m))
+                    || self.scan_points.iter().any(|&(x, y)| inside(x, y, 0.0));
                 let o = t.step(p, pose, steer, dt);
                 st.reached = o.reached;
                 st.distance_m = o.error_rad.abs();
-                (o.command, CommandMode::Auto)
+                if blocked && !o.reached {
+                    // Not here: the rear would swing into it.
+                    st.blocked = true;
+                    (t.limiter_mut().stop(p, dt), CommandMode::Auto)
+                } else {
+                    (o.command, CommandMode::Auto)
+                }
             }
             (Active::Config(c), Some(pose)) => {
                 let o = c.step(p, pose, steer, dt);

@@ -361,6 +361,9 @@ pub fn mission_and_map(cfg: &VehicleConfig) -> Result<(Option<Mission>, Map)> {
     Ok((mission, map))
 }
 
+/// How often an unchanged plan is published again.
+const REPEAT: Duration = Duration::from_secs(1);
+
 pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let (mission, map) = mission_and_map(cfg)?;
     let planner = TaskPlanner::new(map, cfg).context("the map cannot be planned over")?;
@@ -386,6 +389,10 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     if let Some(r) = requests.latest()? {
         core.seen_request = r.seq;
     }
+    // The plan again every second, unchanged (same revision): iceoryx2 hands
+    // its history to a late subscriber only on the publisher's next send,
+    // so a sequencer that starts (or restarts) after the last change gets it.
+    let mut last: Option<(Plan, std::time::Instant)> = None;
     while mesh.sleep(Duration::from_millis(50)) {
         if let Some(p) = poses.latest()?.filter(|p| p.valid) {
             core.pose = Some(Pose2::new(p.x_m, p.y_m, p.theta_rad));
@@ -401,6 +408,10 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         }
         if let Some(plan) = core.poll(shared::clock::now_ns()) {
             plans.publish(plan)?;
+            last = Some((plan, std::time::Instant::now()));
+        } else if let Some((plan, at)) = last.as_mut().filter(|(_, at)| at.elapsed() >= REPEAT) {
+            plans.publish(*plan)?;
+            *at = std::time::Instant::now();
         }
     }
     Ok(())

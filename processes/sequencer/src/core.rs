@@ -85,6 +85,8 @@ pub struct Sequencer {
     samples: Vec<Pallet>,
     engage_goal: Option<(Pose2, f64)>,
     waiting_replan: bool,
+    /// Path tracking runs a reversed leg to `via_index`.
+    reversing: bool,
     /// Backing out after TO, since this time.
     backing_out: Option<u64>,
     replan_requests: u32,
@@ -175,6 +177,7 @@ impl Sequencer {
             engage_goal: None,
             waiting_replan: false,
             backing_out: None,
+            reversing: false,
             replan_requests: 0,
             failed: (NOT_A_NODE, NOT_A_NODE),
             tasks_completed: 0,
@@ -373,6 +376,7 @@ impl Sequencer {
                 None => self.step_at(self.step_index),
             };
             self.via_index = self.first_via();
+            self.reversing = false;
             self.step_started_ns = now_ns;
             if self
                 .current
@@ -562,6 +566,9 @@ impl Sequencer {
                 self.path_from_here(now, &step);
                 self.go(SeqState::PathTracking, "facing the next via point");
             }
+            SeqState::Turning if st.is_some_and(|s| s.blocked) => {
+                self.reverse_leg(now, &step);
+            }
             SeqState::Engaging | SeqState::Retreating | SeqState::Placing
                 if st.is_some_and(|s| s.reached) =>
             {
@@ -704,6 +711,48 @@ impl Sequencer {
             .then_some(heading)
     }
 
+    /// Into path tracking: turn first if the next via point is behind.
+    fn follow(&mut self, now_ns: u64, step: &PlanStep, cause: String) {
+        self.reversing = false;
+        match self.behind(step) {
+            Some(heading) => {
+                // The forward laws cannot turn toward a point behind.
+                self.issue(now_ns, ActionMode::Turn, |c| c.goal_theta_rad = heading);
+                self.go(
+                    SeqState::Turning,
+                    format!("{cause}: the next via point is behind, turning"),
+                );
+            }
+            None => {
+                self.path_from_here(now_ns, step);
+                self.go(SeqState::PathTracking, cause);
+            }
+        }
+    }
+
+    /// No room to turn: back to the next via point on a reversed leg (the
+    /// way is usually the one just driven; the laser does not see behind).
+    fn reverse_leg(&mut self, now_ns: u64, step: &PlanStep) {
+        let Some(pose) = self.last_pose else {
+            return;
+        };
+        let (x, y) = Self::via(step, self.via_index);
+        self.path_base = self.via_index;
+        self.reversing = true;
+        let v = self.p.v_dock_mps;
+        self.issue(now_ns, ActionMode::Path, |c| {
+            c.direction = direction::BACKWARD;
+            c.via_count = 2;
+            (c.via_x_m[0], c.via_y_m[0]) = (pose.x, pose.y);
+            (c.via_x_m[1], c.via_y_m[1]) = (x, y);
+            c.v_max_mps = v;
+        });
+        self.go(
+            SeqState::PathTracking,
+            format!("no room to turn: reversing to via point {}", self.via_index),
+        );
+    }
+
     /// Path tracking from the vehicle through the via points still ahead.
     fn path_from_here(&mut self, now_ns: u64, step: &PlanStep) {
         let Some(pose) = self.last_pose else {
@@ -755,6 +804,22 @@ impl Sequencer {
                     return;
                 }
             }
+            SeqState::PathTracking if self.reversing => {
+                // A reversed leg to one via point: its end is VP (or FVP).
+                let Some(s) = st else { return };
+                if s.fvp {
+                    self.reversing = false;
+                    e.fvp = self.via_index >= last;
+                    e.vp = !e.fvp;
+                    if e.vp {
+                        self.via_index += 1;
+                        self.events = e;
+                        let cause = format!("VP 1 (reversed to via point {})", self.via_index - 1);
+                        self.follow(now, step, cause);
+                        return;
+                    }
+                }
+            }
             SeqState::PathTracking => {
                 let Some(s) = st else { return };
                 let next = (self.path_base + usize::from(s.next_via)).saturating_sub(1);
@@ -799,20 +864,7 @@ impl Sequencer {
                 if from == SeqState::CollisionAvoidance && fx.next_via_point {
                     self.via_index = (self.via_index + 1).min(last);
                 }
-                match self.behind(step) {
-                    Some(heading) => {
-                        // The forward laws cannot turn toward a point behind.
-                        self.issue(now, ActionMode::Turn, |c| c.goal_theta_rad = heading);
-                        self.go(
-                            SeqState::Turning,
-                            format!("{cause}: the next via point is behind, turning"),
-                        );
-                    }
-                    None => {
-                        self.path_from_here(now, step);
-                        self.go(next, cause);
-                    }
-                }
+                self.follow(now, step, cause);
             }
             SeqState::CollisionAvoidance => {
                 if from == SeqState::CollisionAvoidance && fx.next_via_point {
@@ -914,6 +966,7 @@ mod tests {
         MissionParams {
             avoid_timeout_s: 10.0,
             camera_samples: 2,
+            backout_m: 1.5,
             ..Default::default()
         }
     }
@@ -1257,6 +1310,35 @@ mod tests {
         r.vehicle.ready = true;
         r.tick(None);
         assert_eq!(r.sq.state(), SeqState::PathTracking);
+    }
+
+    #[test]
+    fn a_via_point_behind_is_turned_to_or_reversed_to_when_there_is_no_room() {
+        // The vehicle (at (1, 0) heading east in these tests) is to go west.
+        let back = travel(
+            &[(None, 1.0, 0.0), (Some(0), -4.0, 0.0), (Some(1), 1.5, 5.0)],
+            (1.5, 5.0, 1.57),
+        );
+        let mut r = Run::new(plan(1, 1, &[back]));
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::Turning);
+        assert_eq!(r.mode(), ActionMode::Turn);
+        assert!((r.cmd.goal_theta_rad.abs() - std::f64::consts::PI).abs() < 1e-9);
+        // The action sees something within the sweep: reverse instead.
+        r.answer(|s| s.blocked = true);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        assert_eq!(
+            (r.mode(), r.cmd.direction),
+            (ActionMode::Path, direction::BACKWARD)
+        );
+        assert_eq!((r.cmd.via_count, r.cmd.via_x_m[1]), (2, -4.0));
+        // The reversed leg's end is VP: the next via point is not behind
+        // (84 deg off from where the vehicle stands in this test), so path
+        // tracking goes on forward.
+        r.answer(|s| s.fvp = true);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        assert_eq!(r.cmd.direction, direction::FORWARD);
+        assert_eq!((r.cmd.via_count, r.cmd.via_y_m[1]), (2, 5.0));
     }
 
     #[test]

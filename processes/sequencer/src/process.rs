@@ -15,6 +15,7 @@ use std::time::Duration;
 
 const PERIOD: Duration = Duration::from_millis(50);
 const STATE_EVERY_NS: u64 = 200_000_000;
+const REPEAT_NS: u64 = 1_000_000_000;
 
 pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let mesh = Mesh::open("sequencer", domain)?;
@@ -40,6 +41,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let (mut plan, mut action, mut veh, mut pallet, mut op, mut sup) =
         (None, None, None, None, None, None);
     let (mut seq, mut last_state_ns) = (0u64, 0u64);
+    let mut last_command: Option<(shared::msg::ActionCommand, u64)> = None;
     while mesh.sleep(PERIOD) {
         plan = plans.latest()?.or(plan);
         action = status.latest()?.or(action);
@@ -66,8 +68,21 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
             operator: op.as_ref(),
             safe_stop: safe_stop.as_deref(),
         });
-        if let Some(c) = out.command {
-            commands.publish(c)?;
+        // The running command again every second, unchanged (same seq), so
+        // that an action process that (re)starts after it gets it.
+        match out.command {
+            Some(c) => {
+                commands.publish(c)?;
+                last_command = Some((c, now));
+            }
+            None => {
+                if let Some((c, at)) = last_command.as_mut() {
+                    if now.saturating_sub(*at) >= REPEAT_NS {
+                        commands.publish(*c)?;
+                        *at = now;
+                    }
+                }
+            }
         }
         let periodic = now.saturating_sub(last_state_ns) >= STATE_EVERY_NS;
         for mut t in out.transitions {

@@ -161,9 +161,9 @@ pub struct MissionParams {
     /// The collision-avoidance timer of Figure 7 (TO); the action's report
     /// of a stalled descent fires TO before it.
     pub avoid_timeout_s: f64,
-    /// After TO the vehicle backs out this far (straight, slowly, the way it
-    /// came) before the replanned route: turning on the spot next to the
-    /// obstacle would swing the rear (1.55 m behind O_b) into it.
+    /// After TO the vehicle may back out this far (straight, slowly) before
+    /// the replanned route (default 0: the route's first leg is reversed
+    /// instead when a turn is not clear, see the sequencer).
     pub backout_m: f64,
     /// Any step taking longer than this faults the task.
     pub step_timeout_s: f64,
@@ -189,7 +189,7 @@ impl Default for MissionParams {
             fork_tolerance_m: 0.006,
             v_dock_mps: 0.4,
             avoid_timeout_s: 60.0,
-            backout_m: 1.5,
+            backout_m: 0.0,
             step_timeout_s: 180.0,
             engage_retries: 2,
             camera_samples: 2,

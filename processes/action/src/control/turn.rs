@@ -10,10 +10,22 @@
 //! Steering: delta = -sign(e) 0.95 delta_max for a heading error e (a
 //! positive e needs theta' > 0, that is sin(delta) < 0 with v > 0); speed
 //! k_turn |e| within [v_min, V_TURN_MPS], the wheel reaching its angle first.
-//! Done within TURN_TOLERANCE_RAD; the path tracker takes the rest.
+//! Done within TURN_TOLERANCE_RAD; the path tracker takes the rest. The
+//! action process refuses to turn (reports blocked) while anything the laser
+//! sees or remembers is within [`sweep_radius`] of O_b.
 
 use super::{Command, ControlParams, Limiter, Pose2};
+use shared::config::VehicleConfig;
 use shared::geometry::wrap;
+
+/// The radius about O_b that the body sweeps while turning at 0.95 full
+/// lock: the pivot's offset l / tan(delta), the far rear corner from the
+/// pivot, and a margin.
+pub fn sweep_radius(cfg: &VehicleConfig) -> f64 {
+    let g = &cfg.geometry;
+    let pivot = g.wheelbase_m / (0.95 * cfg.limits.steer_max_rad).tan();
+    pivot + g.rear_m.hypot(g.width_m / 2.0 + pivot) + 0.1
+}
 
 /// Top wheel speed while turning (the rear swings at about twice O_b's speed).
 pub const V_TURN_MPS: f64 = 0.4;
