@@ -4,7 +4,7 @@ use nalgebra::{Isometry2, Point2, Vector2};
 use std::f64::consts::PI;
 
 /// A planar pose (x, y, theta) in the world frame.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Pose2 {
     pub x: f64,
     pub y: f64,

@@ -2,6 +2,7 @@
 //! types and their topics, configuration, the monotonic clock, geometry, the
 //! vehicle model and the device protocol codecs (used by drivers and emulators).
 
+pub mod checkpoint;
 pub mod clock;
 pub mod config;
 pub mod geometry;

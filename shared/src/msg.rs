@@ -564,7 +564,7 @@ pub const MAX_STEPS: usize = 12;
 pub const NOT_A_NODE: u16 = u16::MAX;
 
 /// The paper's series of actions for one pallet move.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[repr(u8)]
 pub enum StepKind {
     None = 0,
@@ -658,7 +658,7 @@ impl Default for PlanStep {
 }
 
 /// What a plan is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[repr(u8)]
 pub enum PlanStatus {
     /// No task yet.

@@ -10,6 +10,7 @@
 
 use crate::tasks::{Inventory, Location, Step, TaskError, TaskPlanner};
 use anyhow::{Context, Result};
+use shared::checkpoint::Checkpoint;
 use shared::config::{Mission, TaskSpec, VehicleConfig};
 use shared::geometry::Pose2;
 use shared::ipc::{Domain, Mesh};
@@ -22,13 +23,33 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 /// The running task.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct Running {
     id: u32,
     spec: TaskSpec,
     steps: Vec<Step>,
     failed: Vec<(usize, usize)>,
     resume_step: usize,
+}
+
+/// What a restarted deliberative process needs to go on: the tasks (queued,
+/// running, done), where the pallets are and what it has answered.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Resume {
+    inventory: Inventory,
+    queue: Vec<TaskSpec>,
+    running: Option<Running>,
+    status: PlanStatus,
+    next_id: u32,
+    tasks_total: u32,
+    tasks_done: u32,
+    replans: u32,
+    revision: u32,
+    seen_replans: u32,
+    seen_completed: u32,
+    seen_request: u64,
+    request_accepted: bool,
+    reason: String,
 }
 
 /// Everything the deliberative layer decides, apart from I/O.
@@ -79,6 +100,47 @@ impl Deliberative {
             changed: true,
             reason: String::new(),
         }
+    }
+
+    /// The checkpoint of now.
+    pub fn resume_point(&self) -> Resume {
+        Resume {
+            inventory: self.inventory.clone(),
+            queue: self.queue.iter().cloned().collect(),
+            running: self.running.clone(),
+            status: self.status,
+            next_id: self.next_id,
+            tasks_total: self.tasks_total,
+            tasks_done: self.tasks_done,
+            replans: self.replans,
+            revision: self.revision,
+            seen_replans: self.seen_replans,
+            seen_completed: self.seen_completed,
+            seen_request: self.seen_request,
+            request_accepted: self.plan.request_accepted,
+            reason: self.reason.clone(),
+        }
+    }
+
+    /// Go on from a predecessor's checkpoint: the same plan (same revision)
+    /// is published again, so the sequencer sees no change.
+    pub fn resume_from(&mut self, r: Resume) {
+        self.inventory = r.inventory;
+        self.queue = r.queue.into();
+        self.running = r.running;
+        self.status = r.status;
+        self.next_id = r.next_id;
+        self.tasks_total = r.tasks_total;
+        self.tasks_done = r.tasks_done;
+        self.replans = r.replans;
+        self.revision = r.revision;
+        self.seen_replans = r.seen_replans;
+        self.seen_completed = r.seen_completed;
+        self.seen_request = r.seen_request;
+        self.plan.request_seq = r.seen_request;
+        self.plan.request_accepted = r.request_accepted;
+        self.reason = r.reason;
+        self.changed = true;
     }
 
     /// Queue a task after checking it against the map and the inventory
@@ -368,7 +430,17 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let (mission, map) = mission_and_map(cfg)?;
     let planner = TaskPlanner::new(map, cfg).context("the map cannot be planned over")?;
     let mut core = Deliberative::new(planner);
-    if let Some(m) = &mission {
+    let mut checkpoint = Checkpoint::new(&cfg.mission.state_dir, domain, "deliberative");
+    if let Some(r) = checkpoint.load::<Resume>() {
+        tracing::info!(
+            "resuming from {}: {} of {} task(s) done, revision {}",
+            checkpoint.path().display(),
+            r.tasks_done,
+            r.tasks_total,
+            r.revision
+        );
+        core.resume_from(r);
+    } else if let Some(m) = &mission {
         tracing::info!("mission `{}`: {} task(s)", m.name, m.tasks.len());
         for (i, t) in m.tasks.iter().enumerate() {
             // A task it cannot do is refused and said so, not a crash (a
@@ -387,7 +459,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let vehicle = mesh.subscriber(topics::VEHICLE)?;
     // A request older than this process was answered by the one before it.
     if let Some(r) = requests.latest()? {
-        core.seen_request = r.seq;
+        core.seen_request = core.seen_request.max(r.seq);
     }
     // The plan again every second, unchanged (same revision): iceoryx2 hands
     // its history to a late subscriber only on the publisher's next send,
@@ -407,6 +479,10 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
             core.on_sequencer(&s);
         }
         if let Some(plan) = core.poll(shared::clock::now_ns()) {
+            // The checkpoint first: a plan on the wire is one a successor knows.
+            if let Err(e) = checkpoint.save(&core.resume_point()) {
+                tracing::warn!("checkpoint {}: {e}", checkpoint.path().display());
+            }
             plans.publish(plan)?;
             last = Some((plan, std::time::Instant::now()));
         } else if let Some((plan, at)) = last.as_mut().filter(|(_, at)| at.elapsed() >= REPEAT) {
@@ -415,4 +491,100 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn core() -> Deliberative {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let map = Map::load(&root.join("config/maps/warehouse.toml")).unwrap();
+        let cfg = VehicleConfig::load(&root.join("config/vehicle.toml")).unwrap();
+        let mut d = Deliberative::new(TaskPlanner::new(map, &cfg).unwrap());
+        d.pose = Some(Pose2::new(3.0, 3.0, 0.0));
+        d
+    }
+
+    fn paper_task() -> TaskSpec {
+        TaskSpec {
+            pallet: "P1".into(),
+            from: "pickup".into(),
+            to: "drop".into(),
+        }
+    }
+
+    #[test]
+    fn a_timeout_gives_a_new_revision_without_the_failed_edge_then_done() {
+        let mut d = core();
+        d.submit(paper_task()).unwrap();
+        let p1 = d.poll(1).unwrap();
+        assert_eq!(
+            (p1.status, p1.revision, p1.task_id),
+            (PlanStatus::Active as u8, 1, 1)
+        );
+        assert!(d.poll(2).is_none(), "unchanged");
+        // The sequencer timed out on v2 -> v3 (nodes 1 -> 2) in step 0.
+        d.pose = Some(Pose2::new(17.0, 3.0, 0.0));
+        d.on_sequencer(&SequencerState {
+            task_id: 1,
+            replan_requests: 1,
+            failed_from: 1,
+            failed_to: 2,
+            ..Default::default()
+        });
+        let p2 = d.poll(3).unwrap();
+        assert_eq!((p2.revision, p2.resume_step, p2.replans), (2, 0, 1));
+        let s = p2.steps()[0];
+        let nodes: Vec<u16> = s.via_node[..usize::from(s.via_count)].to_vec();
+        // From v2 back by v1, v6, v5 to v4: never v2 -> v3.
+        assert_eq!(&nodes[1..nodes.len() - 1], &[1, 0, 5, 4, 3]);
+        // Done: the inventory follows, and the mission is complete.
+        d.on_sequencer(&SequencerState {
+            task_id: 1,
+            replan_requests: 1,
+            tasks_completed: 1,
+            ..Default::default()
+        });
+        let p3 = d.poll(4).unwrap();
+        assert_eq!((p3.status, p3.tasks_done), (PlanStatus::Done as u8, 1));
+        assert_eq!(d.inventory.pallets["P1"], Location::At("drop".into()));
+        // Moving it again from the pick-up is refused with the reason.
+        let e = d.submit(paper_task()).unwrap_err();
+        assert!(e.to_string().contains("is not at `pickup`"), "{e}");
+    }
+
+    #[test]
+    fn a_restarted_deliberative_layer_publishes_the_same_plan() {
+        let mut d = core();
+        d.submit(paper_task()).unwrap();
+        let p1 = d.poll(1).unwrap();
+        let saved = d.resume_point();
+        let bytes = postcard_roundtrip(&saved);
+        let mut fresh = core();
+        fresh.resume_from(bytes);
+        let p = fresh.poll(2).unwrap();
+        assert_eq!(
+            (p.revision, p.task_id, p.status),
+            (p1.revision, p1.task_id, p1.status)
+        );
+        assert_eq!(p.steps(), p1.steps());
+        // A second copy of the mission's task is not queued again.
+        assert_eq!(p.tasks_total, 1);
+    }
+
+    fn postcard_roundtrip(r: &Resume) -> Resume {
+        let dir = std::env::temp_dir().join(format!("fm_delib_{}", std::process::id()));
+        let domain = Domain {
+            prefix: "fm_t_".into(),
+        };
+        let mut c = Checkpoint::new(&dir, &domain, "deliberative");
+        c.save(r).unwrap();
+        let back = Checkpoint::new(&dir, &domain, "deliberative")
+            .load()
+            .unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        back
+    }
 }

@@ -41,7 +41,7 @@ pub enum TaskError {
 }
 
 /// Where a pallet is.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Location {
     At(String),
     /// On the fork, by the task with this id.
@@ -49,7 +49,7 @@ pub enum Location {
 }
 
 /// Where every pallet of the map is.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Inventory {
     pub pallets: BTreeMap<String, Location>,
 }
@@ -74,7 +74,7 @@ impl Inventory {
 }
 
 /// A via point of a travel step: a graph node or a free point.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Via {
     pub node: Option<usize>,
     pub x: f64,
@@ -82,7 +82,7 @@ pub struct Via {
 }
 
 /// One action of a plan.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Step {
     pub kind: StepKind,
     pub direction: u8,

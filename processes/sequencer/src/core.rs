@@ -103,9 +103,39 @@ pub struct Sequencer {
     operator_seq: u64,
     distance_left_m: f64,
     last_pose: Option<Pose2>,
+    /// Restored from a checkpoint: adopt the plan of the saved revision and
+    /// go on with the saved step when it arrives.
+    resuming: bool,
     /// sequencer/state of each transition since the last tick's output.
     emitted: Vec<SequencerState>,
     now_ns: u64,
+}
+
+/// What a restarted sequencer needs to go on where its predecessor was
+/// (the plan itself comes again from the deliberative layer). Written on
+/// every change ([`shared::checkpoint`]).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Resume {
+    pub state: u8,
+    pub task_id: u32,
+    pub revision: u32,
+    pub step_index: usize,
+    /// Recovery steps: kind, direction, goal (x, y, theta), fork, loaded after.
+    pub extra: Vec<(u8, u8, Pose2, f64, bool)>,
+    pub via_index: usize,
+    pub engage_goal: Option<(Pose2, f64)>,
+    pub waiting_replan: bool,
+    pub replan_requests: u32,
+    pub failed: (u16, u16),
+    pub tasks_completed: u32,
+    pub engage_attempts: u32,
+    pub missed_engagements: u32,
+    pub transitions: u64,
+    pub operator_seq: u64,
+    pub fault_safety: bool,
+    /// The last action command's seq: a restarted sequencer counts on from
+    /// it, so that its first command is new to the action process.
+    pub command_seq: u64,
 }
 
 /// What a tick decided.
@@ -192,11 +222,85 @@ impl Sequencer {
             last_pose: None,
             emitted: Vec::new(),
             now_ns: 0,
+            resuming: false,
         }
     }
 
     pub fn state(&self) -> SeqState {
         self.state
+    }
+
+    /// The checkpoint of now.
+    pub fn resume_point(&self) -> Resume {
+        Resume {
+            state: self.state as u8,
+            task_id: self.task_id,
+            revision: self.revision,
+            step_index: self.step_index,
+            extra: self
+                .extra
+                .iter()
+                .map(|s| {
+                    let goal = Pose2::new(s.goal_x_m, s.goal_y_m, s.goal_theta_rad);
+                    (s.kind, s.direction, goal, s.fork_m, s.loaded_after)
+                })
+                .collect(),
+            via_index: self.via_index,
+            engage_goal: self.engage_goal,
+            waiting_replan: self.waiting_replan,
+            replan_requests: self.replan_requests,
+            failed: self.failed,
+            tasks_completed: self.tasks_completed,
+            engage_attempts: self.engage_attempts,
+            missed_engagements: self.missed_engagements,
+            transitions: self.transitions,
+            operator_seq: self.operator_seq,
+            fault_safety: self.fault == Some(FaultCause::Safety),
+            command_seq: self.command.seq,
+        }
+    }
+
+    /// Go on from a predecessor's checkpoint: the running step starts again
+    /// from where the vehicle is once the plan of that revision arrives.
+    pub fn resume_from(&mut self, r: &Resume) {
+        self.task_id = r.task_id;
+        self.revision = r.revision;
+        self.step_index = r.step_index;
+        self.extra = r
+            .extra
+            .iter()
+            .map(|&(kind, direction, goal, fork_m, loaded_after)| PlanStep {
+                kind,
+                direction,
+                goal_x_m: goal.x,
+                goal_y_m: goal.y,
+                goal_theta_rad: goal.theta,
+                fork_m,
+                loaded_after,
+                ..Default::default()
+            })
+            .collect();
+        self.via_index = r.via_index;
+        self.engage_goal = r.engage_goal;
+        self.waiting_replan = r.waiting_replan;
+        self.replan_requests = r.replan_requests;
+        self.failed = r.failed;
+        self.tasks_completed = r.tasks_completed;
+        self.engage_attempts = r.engage_attempts;
+        self.missed_engagements = r.missed_engagements;
+        self.transitions = r.transitions;
+        self.operator_seq = r.operator_seq;
+        self.command.seq = r.command_seq;
+        let state = SeqState::from_u8(r.state);
+        if r.fault_safety {
+            // A fault held before the restart is held still: only a reset clears it.
+            self.fault = Some(FaultCause::Safety);
+            self.state = SeqState::Fault;
+        } else if matches!(state, SeqState::Done | SeqState::Failed | SeqState::Idle) {
+            self.state = state;
+        }
+        self.resuming = is_active(state) || state == SeqState::Fault || state == SeqState::Paused;
+        self.reason = format!("resumed from a checkpoint in {}", state.label());
     }
 
     /// Operator presses older than this process were handled by the one before.
@@ -264,7 +368,22 @@ impl Sequencer {
             self.last_pose = inp.pose;
         }
         self.on_operator(inp);
+        if self.resuming {
+            if let Some(plan) = inp.plan.filter(|p| p.revision == self.revision) {
+                self.resuming = false;
+                self.plan = Some(*plan);
+                self.current = match self.extra.front() {
+                    Some(s) => Some(*s),
+                    None => self.step_at(self.step_index),
+                };
+                self.step_started_ns = inp.now_ns;
+                if self.state != SeqState::Fault && self.current.is_some() {
+                    self.start_step(inp.now_ns, false, "resumed after a restart".into());
+                }
+            }
+        }
         if let Some(plan) = inp.plan.filter(|p| p.revision != self.revision) {
+            self.resuming = false;
             self.on_plan(plan, inp.now_ns);
         }
         if self.hold(inp) {
@@ -1339,6 +1458,48 @@ mod tests {
         assert_eq!(r.sq.state(), SeqState::PathTracking);
         assert_eq!(r.cmd.direction, direction::FORWARD);
         assert_eq!((r.cmd.via_count, r.cmd.via_y_m[1]), (2, 5.0));
+    }
+
+    #[test]
+    fn a_restarted_sequencer_goes_on_from_its_checkpoint() {
+        let mut r = Run::new(pick_plan());
+        r.tick(None);
+        r.answer(|s| s.fvp = true);
+        r.answer(|s| s.reached = true);
+        for k in 1..=2u64 {
+            r.pallet = Some(Pallet {
+                valid: true,
+                tag_id: 1,
+                frame_stamp_ns: r.now + k,
+                x_m: 14.5,
+                ..Default::default()
+            });
+            r.tick(None);
+        }
+        assert_eq!(r.sq.state(), SeqState::Engaging);
+        let goal = (r.cmd.goal_x_m, r.cmd.goal_y_m);
+        // SIGKILL: a new process with the checkpoint, the same plan revision.
+        let saved = r.sq.resume_point();
+        let mut fresh = seq();
+        fresh.resume_from(&saved);
+        r.sq = fresh;
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::Engaging, "{}", r.sq.reason);
+        assert_eq!(r.mode(), ActionMode::Configuration);
+        assert_eq!(
+            (r.cmd.goal_x_m, r.cmd.goal_y_m),
+            goal,
+            "the measured goal, not a new one"
+        );
+        assert!(
+            r.cmd.seq > saved.command_seq,
+            "a command the action has not seen"
+        );
+        // It goes on: engaged, lifted with the load, done (not started over).
+        r.answer(|s| s.reached = true);
+        r.vehicle.loaded = true;
+        r.answer(|s| s.reached = true);
+        assert_eq!(r.sq.message(0, 0).tasks_completed, 1);
     }
 
     #[test]

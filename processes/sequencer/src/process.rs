@@ -5,8 +5,9 @@
 //! sequencer/action_command, and sequencer/state on every transition and
 //! five times a second.
 
-use crate::core::{Geometry, Inputs, Sequencer};
+use crate::core::{Geometry, Inputs, Resume, Sequencer};
 use anyhow::Result;
+use shared::checkpoint::Checkpoint;
 use shared::config::VehicleConfig;
 use shared::geometry::Pose2;
 use shared::ipc::{Domain, Mesh};
@@ -34,9 +35,24 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
             front_m: cfg.geometry.front_m,
         },
     );
-    // A press older than this process was handled by the one before it.
-    if let Some(o) = operator.latest()? {
-        core.ignore_operator_before(o.seq);
+    let mut checkpoint = Checkpoint::new(&cfg.mission.state_dir, domain, "sequencer");
+    match checkpoint.load::<Resume>() {
+        Some(r) => {
+            tracing::info!(
+                "resuming task {} at step {} ({}) from {}",
+                r.task_id,
+                r.step_index,
+                shared::msg::SeqState::from_u8(r.state).label(),
+                checkpoint.path().display()
+            );
+            core.resume_from(&r);
+        }
+        None => {
+            // A press older than this process was handled by the one before it.
+            if let Some(o) = operator.latest()? {
+                core.ignore_operator_before(o.seq);
+            }
+        }
     }
     let (mut plan, mut action, mut veh, mut pallet, mut op, mut sup) =
         (None, None, None, None, None, None);
@@ -83,6 +99,9 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
                     }
                 }
             }
+        }
+        if let Err(e) = checkpoint.save(&core.resume_point()) {
+            tracing::warn!("checkpoint {}: {e}", checkpoint.path().display());
         }
         let periodic = now.saturating_sub(last_state_ns) >= STATE_EVERY_NS;
         for mut t in out.transitions {

@@ -559,8 +559,18 @@ pub fn up(opts: Options, domain: &Domain) -> Result<()> {
 
 /// [`up`], returning the death history (for a mission's summary).
 pub fn supervise(opts: Options, domain: &Domain) -> Result<Vec<Death>> {
+    // Checkpoints are for a restart within this run: none from an earlier one.
+    let state_dir = shared::config::VehicleConfig::load_default()
+        .map(|c| c.mission.state_dir)
+        .ok();
+    if let Some(d) = &state_dir {
+        shared::checkpoint::clear(d, domain);
+    }
     let mut sup = Supervisor::new(&opts, domain)?;
     let result = sup.run();
+    if let Some(d) = &state_dir {
+        shared::checkpoint::clear(d, domain);
+    }
     // Every port of ours goes before the domain's files do.
     let history = std::mem::take(&mut sup.history);
     drop(sup);

@@ -21,7 +21,7 @@ pub struct Mission {
 }
 
 /// "Move pallet `pallet` from station `from` to station `to`."
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct TaskSpec {
     pub pallet: String,

@@ -1,0 +1,124 @@
+//! Checkpoints: what a restarted process needs to go on where its
+//! predecessor was (the sequencer's step, the deliberative layer's tasks),
+//! written with serde + postcard on every change and replaced atomically
+//! (write a temporary file, then rename), so that a SIGKILL at any moment
+//! leaves either the old or the new checkpoint, never half of one.
+//!
+//! They live in `mission.state_dir/<domain prefix>/`: one mesh's checkpoints
+//! are never another's. The supervisor removes the folder when a mesh starts
+//! and after a clean stop: a checkpoint is for a restart within one run.
+
+use crate::ipc::Domain;
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use std::path::{Path, PathBuf};
+
+/// The folder of a domain's checkpoints.
+pub fn dir(state_dir: &Path, domain: &Domain) -> PathBuf {
+    state_dir.join(domain.prefix.trim_end_matches('_'))
+}
+
+/// Remove a domain's checkpoints (a fresh run).
+pub fn clear(state_dir: &Path, domain: &Domain) {
+    let d = dir(state_dir, domain);
+    match std::fs::remove_dir_all(&d) {
+        Ok(()) => tracing::debug!("removed checkpoints in {}", d.display()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => tracing::warn!("cannot remove checkpoints in {}: {e}", d.display()),
+    }
+}
+
+pub struct Checkpoint {
+    path: PathBuf,
+    last: Vec<u8>,
+}
+
+impl Checkpoint {
+    pub fn new(state_dir: &Path, domain: &Domain, name: &str) -> Self {
+        Self {
+            path: dir(state_dir, domain).join(format!("{name}.ckpt")),
+            last: Vec::new(),
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The checkpoint a predecessor left, if any. One that cannot be read or
+    /// decoded is reported and ignored (the process starts fresh).
+    pub fn load<T: DeserializeOwned>(&mut self) -> Option<T> {
+        let bytes = match std::fs::read(&self.path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
+            Err(e) => {
+                tracing::warn!("checkpoint {}: {e}; starting fresh", self.path.display());
+                return None;
+            }
+        };
+        match postcard::from_bytes(&bytes) {
+            Ok(v) => {
+                self.last = bytes;
+                Some(v)
+            }
+            Err(e) => {
+                tracing::warn!(
+                    "checkpoint {} is not readable ({e}); starting fresh",
+                    self.path.display()
+                );
+                None
+            }
+        }
+    }
+
+    /// Write `value` if it differs from what was last written.
+    pub fn save<T: Serialize>(&mut self, value: &T) -> std::io::Result<bool> {
+        let bytes = postcard::to_stdvec(value).map_err(std::io::Error::other)?;
+        if bytes == self.last {
+            return Ok(false);
+        }
+        if let Some(d) = self.path.parent() {
+            std::fs::create_dir_all(d)?;
+        }
+        let tmp = self.path.with_extension("tmp");
+        std::fs::write(&tmp, &bytes)?;
+        std::fs::rename(&tmp, &self.path)?;
+        self.last = bytes;
+        Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+    struct S {
+        step: u32,
+        name: String,
+    }
+
+    #[test]
+    fn saves_on_change_and_loads_back() {
+        let root = std::env::temp_dir().join(format!("fm_ckpt_{}", std::process::id()));
+        let domain = Domain {
+            prefix: "fm_t1_".into(),
+        };
+        let mut c = Checkpoint::new(&root, &domain, "seq");
+        assert_eq!(c.load::<S>(), None);
+        let v = S {
+            step: 3,
+            name: "engage".into(),
+        };
+        assert!(c.save(&v).unwrap());
+        assert!(!c.save(&v).unwrap(), "unchanged: not written again");
+        let mut again = Checkpoint::new(&root, &domain, "seq");
+        assert_eq!(again.load::<S>(), Some(v));
+        // A corrupt file is ignored, not a crash.
+        std::fs::write(again.path(), [0xff, 0xff, 0xff]).unwrap();
+        assert_eq!(Checkpoint::new(&root, &domain, "seq").load::<S>(), None);
+        clear(&root, &domain);
+        assert!(!dir(&root, &domain).exists());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+}
