@@ -56,7 +56,7 @@ impl Phase {
             Phase::PathTracking => "path tracking",
             Phase::CollisionAvoidance => "collision avoidance",
             Phase::ConfigurationControl => "configuration control",
-            Phase::Planning => "planning",
+            Phase::Planning => "planning / turning",
             Phase::MeasuringEngaging => "measuring / engaging",
             Phase::Fork => "fork",
             Phase::RetreatingPlacing => "retreating / placing",
