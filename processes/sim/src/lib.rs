@@ -29,6 +29,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use world::{Contact, Outline, World};
 
+/// Contacts closer together than this are one collision.
+const CONTACT_GAP_S: f64 = 0.5;
+
 /// Everything the physics loop and the device threads share.
 pub struct SimState {
     pub vehicle: Vehicle,
@@ -42,6 +45,8 @@ pub struct SimState {
     pub contact: Contact,
     /// Wall and obstacle contacts, and pallet strikes.
     pub collisions: u32,
+    /// When the body last touched something (sim time).
+    pub last_contact_s: f64,
     pub sim_time_s: f64,
     pub pallets: Pallets,
     /// Tines that struck a pallet outside its pockets.
@@ -92,6 +97,7 @@ impl Sim {
                     clearance_m: f64::INFINITY,
                 },
                 collisions: 0,
+                last_contact_s: f64::NEG_INFINITY,
                 sim_time_s: 0.0,
                 pallets,
                 pallet_strikes: 0,
@@ -156,7 +162,11 @@ impl Sim {
         s.vehicle.step(sp, dt);
         let pose = pose_of(&s.vehicle.state);
         let mut contact = self.world.contact(&outline, &pose, t);
-        if (contact.front || contact.rear) && !(s.contact.front || s.contact.rear) {
+        // One collision per contact: the pose is put back each step, so the
+        // contact flickers while the vehicle keeps pressing (until the PLC's
+        // bumper latch stops it); it counts again only after 0.5 s clear.
+        let touching = contact.front || contact.rear;
+        if touching && t - s.last_contact_s > CONTACT_GAP_S {
             s.collisions += 1;
             tracing::warn!(
                 "collision at ({:.2}, {:.2}) speed {:.2} m/s",
@@ -186,6 +196,9 @@ impl Sim {
                 ..before
             };
             s.vehicle.halt();
+        }
+        if contact.front || contact.rear {
+            s.last_contact_s = t;
         }
         s.contact = contact;
         s.sim_time_s = t;

@@ -1,0 +1,189 @@
+//! The pallet mission end to end, as real processes: `forkmesh up --sim
+//! --mission` starts the whole mesh (simulator with the camera's view, the
+//! drivers, PLC bridge, action, camera, deliberative, sequencer), runs the
+//! mission to its end and writes the JSON summary these tests read.
+
+use harness::{TestMesh, repo_root};
+use serde_json::Value;
+use shared::topics;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// How long a mission may take on a loaded 2-core machine in a debug build.
+const MISSION_TIMEOUT_S: u64 = 600;
+
+struct Mission {
+    t: TestMesh,
+    summary: PathBuf,
+}
+
+fn start(name: &str, mission: &str) -> Mission {
+    let mut t = TestMesh::new(name);
+    t.set("sim.render_camera=true");
+    let summary = t.dir.join("summary.json");
+    let svg = t.dir.join("run.svg");
+    let mission = repo_root().join(mission);
+    let timeout = MISSION_TIMEOUT_S.to_string();
+    t.spawn_args(
+        "up",
+        &[
+            "up",
+            "--sim",
+            "--mission",
+            mission.to_str().unwrap(),
+            "--summary",
+            summary.to_str().unwrap(),
+            "--svg",
+            svg.to_str().unwrap(),
+            "--timeout-s",
+            &timeout,
+        ],
+    );
+    Mission { t, summary }
+}
+
+impl Mission {
+    /// Wait for the runner to end; its summary.
+    fn finish(&mut self) -> Value {
+        let status = self
+            .t
+            .wait_exit("up", Duration::from_secs(MISSION_TIMEOUT_S + 60))
+            .unwrap_or_else(|| panic!("the mission did not end\n{}", self.t.logs()));
+        let text = std::fs::read_to_string(&self.summary)
+            .unwrap_or_else(|e| panic!("no summary ({e}); exit {status}\n{}", self.t.logs()));
+        let v: Value = serde_json::from_str(&text).unwrap();
+        assert!(
+            status.success() && v["completed"] == Value::Bool(true),
+            "exit {status}, summary:\n{text}\n{}",
+            self.t.logs()
+        );
+        v
+    }
+}
+
+fn trace(v: &Value) -> Vec<String> {
+    v["fsm_trace"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["state"].as_str().unwrap().to_string())
+        .collect()
+}
+
+fn num(v: &Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("summary has no number `{key}`:\n{v:#}"))
+}
+
+/// `needle` appears in `hay` in this order (not necessarily adjacent).
+fn in_order(hay: &[String], needle: &[&str]) -> bool {
+    let mut it = hay.iter();
+    needle.iter().all(|n| it.any(|h| h == n))
+}
+
+fn assert_placed(v: &Value) {
+    assert_eq!(num(v, "collisions"), 0.0, "{v:#}");
+    assert_eq!(num(v, "tasks_completed"), 1.0, "{v:#}");
+    let pos = num(v, "pallet_position_error_m");
+    let head = num(v, "pallet_heading_error_rad");
+    assert!(
+        pos < 0.05,
+        "pallet placed {pos:.3} m from the station\n{v:#}"
+    );
+    assert!(
+        head < 2f64.to_radians(),
+        "pallet placed {:.2} deg off\n{v:#}",
+        head.to_degrees()
+    );
+}
+
+#[test]
+fn the_paper_mission_picks_and_places_the_pallet_without_a_collision() {
+    let mut m = start("mission_paper", "config/missions/paper.toml");
+    let v = m.finish();
+    assert_placed(&v);
+    let t = trace(&v);
+    // The pick-up with the obstacle on the way, then the transfer and unload.
+    assert!(
+        in_order(
+            &t,
+            &[
+                "path-tracking",
+                "collision-avoidance",
+                "configuration-control",
+                "measuring",
+                "engaging",
+                "fork-up",
+                "retreating",
+                "path-tracking",
+                "configuration-control",
+                "fork-up",
+                "placing",
+                "fork-down",
+                "retreating",
+            ]
+        ),
+        "{t:?}"
+    );
+    assert!(num(&v, "mission_time_s") > num(&v, "lower_bound_time_s"));
+}
+
+#[test]
+fn the_blocked_mission_replans_round_the_other_aisle_and_completes() {
+    let mut m = start("mission_blocked", "config/missions/blocked.toml");
+    let v = m.finish();
+    assert_placed(&v);
+    assert!(num(&v, "replans") >= 1.0, "{v:#}");
+    let t = trace(&v);
+    assert!(
+        in_order(
+            &t,
+            &[
+                "collision-avoidance",
+                "planning",
+                "path-tracking",
+                "measuring"
+            ]
+        ),
+        "{t:?}"
+    );
+}
+
+#[test]
+fn an_estop_stops_the_vehicle_and_the_mission_resumes_after_the_reset() {
+    let mut m = start("mission_estop", "config/missions/estop.toml");
+    let obs = m.t.observer();
+    let vehicle = obs.subscriber(topics::VEHICLE).unwrap();
+    let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
+    // Follow the run: when the e-stop is seen, the true speed must reach zero.
+    let (mut pressed, mut stopped_after) = (None::<Instant>, None::<Duration>);
+    let deadline = Instant::now() + Duration::from_secs(MISSION_TIMEOUT_S);
+    while Instant::now() < deadline && stopped_after.is_none() {
+        if let Some(v) = vehicle.latest().unwrap() {
+            if v.estop && pressed.is_none() {
+                pressed = Some(Instant::now());
+            }
+        }
+        if let (Some(at), Some(tr)) = (pressed, truth.latest().unwrap()) {
+            if tr.v_mps.abs() < 0.01 {
+                stopped_after = Some(at.elapsed());
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let stopped = stopped_after.expect("the e-stop was never seen");
+    // The PLC cuts the drive at once; the vehicle coasts to rest on its
+    // rolling friction from at most 0.8 m/s.
+    assert!(
+        stopped < Duration::from_millis(2500),
+        "at rest {stopped:?} after the e-stop"
+    );
+    let v = m.finish();
+    assert_placed(&v);
+    let t = trace(&v);
+    assert!(
+        in_order(&t, &["fault", "path-tracking", "fork-down"]),
+        "{t:?}"
+    );
+}
