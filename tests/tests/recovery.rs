@@ -1,0 +1,202 @@
+//! Failure recovery during a mission (issue 6): each process of the vehicle
+//! is SIGKILLed once, at a moment when it matters; the supervisor restarts
+//! it, the mission still completes without a collision, and while the action
+//! process or the PLC bridge is down the vehicle stands.
+//!
+//! A short mission keeps this affordable: the vehicle starts in the aisle
+//! 4 m before the pick-up's approach (the whole pick-and-place, ~2 minutes).
+//! The simulator is the world, not part of the vehicle: it is not killed here
+//! (its restart is covered by tests/supervisor.rs).
+
+use harness::{TestMesh, repo_root};
+use serde_json::Value;
+use shared::msg::{SeqState, SequencerState, StepKind, SupervisorStatus};
+use shared::topics;
+use std::time::{Duration, Instant};
+
+const MISSION_TIMEOUT_S: u64 = 420;
+
+fn short_mission(t: &mut TestMesh) -> std::path::PathBuf {
+    let map = std::fs::read_to_string(repo_root().join("config/maps/warehouse.toml")).unwrap();
+    let start = map.lines().find(|l| l.starts_with("start =")).unwrap();
+    let map = map.replace(
+        start,
+        r#"start = { name = "aisle", x_m = 21.0, y_m = 11.8, theta_rad = 0.0 }"#,
+    );
+    let map_file = t.dir.join("map.toml");
+    std::fs::write(&map_file, map).unwrap();
+    let mission = format!(
+        "name = \"short\"\nmap = \"{}\"\n\n[[task]]\npallet = \"P1\"\nfrom = \"pickup\"\nto = \"drop\"\n",
+        map_file.display()
+    );
+    let file = t.dir.join("short.toml");
+    std::fs::write(&file, mission).unwrap();
+    file
+}
+
+fn pid_of(s: &SupervisorStatus, name: &str) -> Option<u32> {
+    s.rows()
+        .iter()
+        .find(|r| r.name() == name && r.ready)
+        .map(|r| r.pid)
+        .filter(|&p| p > 0)
+}
+
+/// Run the short mission, SIGKILL `process` when `when` first holds for the
+/// sequencer's state and the vehicle's true speed; with `stands`, check that
+/// the vehicle comes to rest and stays there until the process is back.
+fn kill_during(name: &str, process: &str, stands: bool, when: impl Fn(&SequencerState, f64) -> bool) {
+    let mut t = TestMesh::new(name);
+    t.set("sim.render_camera=true");
+    let mission = short_mission(&mut t);
+    let summary = t.dir.join("summary.json");
+    let timeout = MISSION_TIMEOUT_S.to_string();
+    t.spawn_args(
+        "up",
+        &[
+            "up",
+            "--sim",
+            "--mission",
+            mission.to_str().unwrap(),
+            "--summary",
+            summary.to_str().unwrap(),
+            "--timeout-s",
+            &timeout,
+        ],
+    );
+    let obs = t.observer();
+    let states = obs.subscriber(topics::SEQUENCER_STATE).unwrap();
+    let sup = obs.subscriber(topics::SUPERVISOR_STATUS).unwrap();
+    let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(MISSION_TIMEOUT_S);
+    let (mut state, mut status, mut speed) = (None, None, 0.0);
+    // Wait for the moment.
+    let pid = loop {
+        assert!(Instant::now() < deadline, "the moment never came\n{}", t.logs());
+        if let Some(s) = states.drain().unwrap().pop() {
+            state = Some(s);
+        }
+        status = sup.latest().unwrap().or(status);
+        if let Some(tr) = truth.latest().unwrap() {
+            speed = tr.v_mps;
+        }
+        if let (Some(s), Some(st)) = (&state, &status) {
+            if when(s, speed) {
+                if let Some(pid) = pid_of(st, process) {
+                    break pid;
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let restarts_before = status
+        .as_ref()
+        .and_then(|s| s.rows().iter().find(|r| r.name() == process).map(|r| r.restarts))
+        .unwrap_or(0);
+    // SAFETY: kill(2) on a child of the mesh.
+    unsafe {
+        libc::kill(pid as i32, libc::SIGKILL);
+    }
+    let killed = Instant::now();
+    if stands {
+        // At rest, and at rest until the process is ready again.
+        let mut at_rest = None;
+        let mut worst_after_rest: f64 = 0.0;
+        loop {
+            assert!(
+                killed.elapsed() < Duration::from_secs(30),
+                "{process} not back within 30 s\n{}",
+                t.logs()
+            );
+            if let Some(tr) = truth.latest().unwrap() {
+                match at_rest {
+                    None if tr.v_mps.abs() < 0.01 => at_rest = Some(killed.elapsed()),
+                    Some(_) => worst_after_rest = worst_after_rest.max(tr.v_mps.abs()),
+                    None => {}
+                }
+            }
+            let back = sup.latest().unwrap().is_some_and(|s| {
+                s.rows()
+                    .iter()
+                    .any(|r| r.name() == process && r.restarts > restarts_before && r.ready)
+            });
+            if back && at_rest.is_some() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let rest = at_rest.unwrap();
+        println!("{process} killed at {speed:.2} m/s: at rest after {rest:?}");
+        // The bridge's 150 ms command deadline or the PLC's 200 ms watchdog,
+        // then the drive brakes the truck from at most 0.8 m/s.
+        assert!(rest < Duration::from_millis(1500), "at rest {rest:?} after the kill");
+        assert!(worst_after_rest < 0.02, "moved at {worst_after_rest} m/s while {process} was down");
+    }
+    let status = t
+        .wait_exit("up", Duration::from_secs(MISSION_TIMEOUT_S + 60))
+        .unwrap_or_else(|| panic!("the mission did not end\n{}", t.logs()));
+    let text = std::fs::read_to_string(&summary)
+        .unwrap_or_else(|e| panic!("no summary ({e})\n{}", t.logs()));
+    let v: Value = serde_json::from_str(&text).unwrap();
+    assert!(
+        status.success() && v["completed"] == Value::Bool(true),
+        "exit {status}:\n{text}\n{}",
+        t.logs()
+    );
+    assert_eq!(v["collisions"].as_f64(), Some(0.0), "{text}");
+    assert_eq!(v["tasks_completed"].as_f64(), Some(1.0), "{text}");
+    assert!(v["pallet_position_error_m"].as_f64().unwrap() < 0.05, "{text}");
+    let restarts = v["restarts"].as_array().unwrap();
+    assert!(
+        restarts.iter().any(|r| r["process"] == process),
+        "the summary lists no restart of {process}:\n{text}"
+    );
+}
+
+fn travelling_loaded(s: &SequencerState, v: f64) -> bool {
+    SeqState::from_u8(s.state) == SeqState::PathTracking
+        && StepKind::from_u8(s.step_kind) == StepKind::Travel
+        && s.step_index >= 4
+        && v > 0.3
+}
+
+#[test]
+fn the_action_process_killed_while_carrying_the_pallet() {
+    kill_during("rec_action", "action", true, travelling_loaded);
+}
+
+#[test]
+fn the_plc_bridge_killed_while_carrying_the_pallet() {
+    kill_during("rec_bridge", "plc-bridge", true, travelling_loaded);
+}
+
+#[test]
+fn the_nav200_driver_killed_while_driving_to_the_pallet() {
+    kill_during("rec_nav200", "nav200", false, |s, v| {
+        SeqState::from_u8(s.state) == SeqState::PathTracking && s.step_index == 0 && v > 0.2
+    });
+}
+
+#[test]
+fn the_laser_driver_killed_while_travelling() {
+    kill_during("rec_lrf", "lrf", false, travelling_loaded);
+}
+
+#[test]
+fn the_camera_killed_while_it_measures_the_pallet() {
+    kill_during("rec_camera", "camera", false, |s, _| {
+        SeqState::from_u8(s.state) == SeqState::Measuring
+    });
+}
+
+#[test]
+fn the_sequencer_killed_while_engaging_resumes_from_its_checkpoint() {
+    kill_during("rec_sequencer", "sequencer", false, |s, _| {
+        SeqState::from_u8(s.state) == SeqState::Engaging
+    });
+}
+
+#[test]
+fn the_deliberative_layer_killed_while_the_pallet_travels() {
+    kill_during("rec_deliberative", "deliberative", false, travelling_loaded);
+}
