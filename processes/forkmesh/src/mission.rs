@@ -32,7 +32,12 @@ pub fn run(args: UpArgs) -> Result<()> {
     let mission_file = args.mission.clone().context("no --mission given")?;
     let mission = Mission::load(&mission_file)?;
     let map_file = args.map.clone().or_else(|| mission.map.clone());
-    point_children_at(&mission_file, map_file.as_deref(), args.map.is_some())?;
+    point_children_at(
+        &mission_file,
+        map_file.as_deref(),
+        args.map.is_some(),
+        args.sensors,
+    )?;
     let (cfg, domain) = crate::load()?;
     let map_file = map_file.unwrap_or_else(|| cfg.sim.map.clone());
     let map = Map::load(&map_file)?;
@@ -148,7 +153,14 @@ pub fn run(args: UpArgs) -> Result<()> {
 /// process loads its configuration and before any child is spawned. A map
 /// given on the command line also overrides the mission's own `map`, which
 /// the simulator and the deliberative layer prefer to `sim.map`.
-fn point_children_at(mission: &Path, map: Option<&Path>, map_from_cli: bool) -> Result<()> {
+fn point_children_at(
+    mission: &Path,
+    map: Option<&Path>,
+    map_from_cli: bool,
+    sensors: crate::up::SensorProfile,
+) -> Result<()> {
+    // The sensor profile first: the operator's own FORKMESH_SET wins over it.
+    let profile = sensors.overrides().join("; ");
     let mut entries = vec![format!("sim.mission={}", toml_string(mission)?)];
     if let Some(map) = map {
         entries.push(format!("sim.map={}", toml_string(map)?));
@@ -156,10 +168,13 @@ fn point_children_at(mission: &Path, map: Option<&Path>, map_from_cli: bool) -> 
             entries.push(format!("mission:map={}", toml_string(map)?));
         }
     }
-    let value = match std::env::var(SET_ENV) {
-        Ok(old) if !old.trim().is_empty() => format!("{old}; {}", entries.join("; ")),
-        _ => entries.join("; "),
-    };
+    let old = std::env::var(SET_ENV).unwrap_or_default();
+    let value = [profile.as_str(), old.trim(), &entries.join("; ")]
+        .iter()
+        .filter(|e| !e.is_empty())
+        .copied()
+        .collect::<Vec<_>>()
+        .join("; ");
     // SAFETY: called first thing in `forkmesh up --mission`, before any
     // thread is started (no iceoryx2 node yet, logging spawns none), so no
     // other thread reads the environment while it changes.

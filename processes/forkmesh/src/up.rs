@@ -33,6 +33,30 @@ pub struct UpArgs {
     /// Give up on the mission after this long, s.
     #[arg(long, default_value_t = 900.0)]
     pub timeout_s: f64,
+    /// Sensor periods of a mission run: the paper's (NAV200 100 ms, laser
+    /// and camera 500 ms), a fast profile (laser and camera 100 ms), or as
+    /// vehicle.toml says.
+    #[arg(long, value_enum, default_value = "paper")]
+    pub sensors: SensorProfile,
+}
+
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SensorProfile {
+    Paper,
+    Fast,
+    Config,
+}
+
+impl SensorProfile {
+    /// The `FORKMESH_SET` entries of the profile (the URG scans every 100 ms;
+    /// skipping 4 of 5 gives 500 ms).
+    pub fn overrides(self) -> &'static [&'static str] {
+        match self {
+            Self::Paper => &["sensors.lrf_scan_skip=4", "camera.rate_hz=2.0"],
+            Self::Fast => &["sensors.lrf_scan_skip=0", "camera.rate_hz=10.0"],
+            Self::Config => &[],
+        }
+    }
 }
 
 impl UpArgs {
@@ -48,6 +72,7 @@ impl UpArgs {
             summary: None,
             svg: None,
             timeout_s: 900.0,
+            sensors: SensorProfile::Paper,
         }
     }
 }
