@@ -33,10 +33,10 @@ fn the_pallet_seen_on_simulated_frames_matches_the_truth() {
     let start = Instant::now();
     let mut seen = Vec::new();
     while start.elapsed() < Duration::from_secs(60) && seen.len() < 4 {
-        if let Some(p) = pallets.wait(Duration::from_millis(200)).unwrap() {
-            if p.valid {
-                seen.push(p);
-            }
+        if let Some(p) = pallets.wait(Duration::from_millis(200)).unwrap()
+            && p.valid
+        {
+            seen.push(p);
         }
     }
     assert!(

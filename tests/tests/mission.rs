@@ -160,15 +160,16 @@ fn an_estop_stops_the_vehicle_and_the_mission_resumes_after_the_reset() {
     let (mut pressed, mut stopped_after) = (None::<Instant>, None::<Duration>);
     let deadline = Instant::now() + Duration::from_secs(MISSION_TIMEOUT_S);
     while Instant::now() < deadline && stopped_after.is_none() {
-        if let Some(v) = vehicle.latest().unwrap() {
-            if v.estop && pressed.is_none() {
-                pressed = Some(Instant::now());
-            }
+        if let Some(v) = vehicle.latest().unwrap()
+            && v.estop
+            && pressed.is_none()
+        {
+            pressed = Some(Instant::now());
         }
-        if let (Some(at), Some(tr)) = (pressed, truth.latest().unwrap()) {
-            if tr.v_mps.abs() < 0.01 {
-                stopped_after = Some(at.elapsed());
-            }
+        if let (Some(at), Some(tr)) = (pressed, truth.latest().unwrap())
+            && tr.v_mps.abs() < 0.01
+        {
+            stopped_after = Some(at.elapsed());
         }
         std::thread::sleep(Duration::from_millis(10));
     }

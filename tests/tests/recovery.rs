@@ -45,7 +45,12 @@ fn pid_of(s: &SupervisorStatus, name: &str) -> Option<u32> {
 /// Run the short mission, SIGKILL `process` when `when` first holds for the
 /// sequencer's state and the vehicle's true speed; with `stands`, check that
 /// the vehicle comes to rest and stays there until the process is back.
-fn kill_during(name: &str, process: &str, stands: bool, when: impl Fn(&SequencerState, f64) -> bool) {
+fn kill_during(
+    name: &str,
+    process: &str,
+    stands: bool,
+    when: impl Fn(&SequencerState, f64) -> bool,
+) {
     let mut t = TestMesh::new(name);
     t.set("sim.render_camera=true");
     let mission = short_mission(&mut t);
@@ -72,7 +77,11 @@ fn kill_during(name: &str, process: &str, stands: bool, when: impl Fn(&Sequencer
     let (mut state, mut status, mut speed) = (None, None, 0.0);
     // Wait for the moment.
     let pid = loop {
-        assert!(Instant::now() < deadline, "the moment never came\n{}", t.logs());
+        assert!(
+            Instant::now() < deadline,
+            "the moment never came\n{}",
+            t.logs()
+        );
         if let Some(s) = states.drain().unwrap().pop() {
             state = Some(s);
         }
@@ -80,18 +89,22 @@ fn kill_during(name: &str, process: &str, stands: bool, when: impl Fn(&Sequencer
         if let Some(tr) = truth.latest().unwrap() {
             speed = tr.v_mps;
         }
-        if let (Some(s), Some(st)) = (&state, &status) {
-            if when(s, speed) {
-                if let Some(pid) = pid_of(st, process) {
-                    break pid;
-                }
-            }
+        if let (Some(s), Some(st)) = (&state, &status)
+            && when(s, speed)
+            && let Some(pid) = pid_of(st, process)
+        {
+            break pid;
         }
         std::thread::sleep(Duration::from_millis(10));
     };
     let restarts_before = status
         .as_ref()
-        .and_then(|s| s.rows().iter().find(|r| r.name() == process).map(|r| r.restarts))
+        .and_then(|s| {
+            s.rows()
+                .iter()
+                .find(|r| r.name() == process)
+                .map(|r| r.restarts)
+        })
         .unwrap_or(0);
     // SAFETY: kill(2) on a child of the mesh.
     unsafe {
@@ -129,8 +142,14 @@ fn kill_during(name: &str, process: &str, stands: bool, when: impl Fn(&Sequencer
         println!("{process} killed at {speed:.2} m/s: at rest after {rest:?}");
         // The bridge's 150 ms command deadline or the PLC's 200 ms watchdog,
         // then the drive brakes the truck from at most 0.8 m/s.
-        assert!(rest < Duration::from_millis(1500), "at rest {rest:?} after the kill");
-        assert!(worst_after_rest < 0.02, "moved at {worst_after_rest} m/s while {process} was down");
+        assert!(
+            rest < Duration::from_millis(1500),
+            "at rest {rest:?} after the kill"
+        );
+        assert!(
+            worst_after_rest < 0.02,
+            "moved at {worst_after_rest} m/s while {process} was down"
+        );
     }
     let status = t
         .wait_exit("up", Duration::from_secs(MISSION_TIMEOUT_S + 60))
@@ -145,7 +164,10 @@ fn kill_during(name: &str, process: &str, stands: bool, when: impl Fn(&Sequencer
     );
     assert_eq!(v["collisions"].as_f64(), Some(0.0), "{text}");
     assert_eq!(v["tasks_completed"].as_f64(), Some(1.0), "{text}");
-    assert!(v["pallet_position_error_m"].as_f64().unwrap() < 0.05, "{text}");
+    assert!(
+        v["pallet_position_error_m"].as_f64().unwrap() < 0.05,
+        "{text}"
+    );
     let restarts = v["restarts"].as_array().unwrap();
     assert!(
         restarts.iter().any(|r| r["process"] == process),

@@ -490,22 +490,21 @@ fn run_loop(
             return CallbackProgression::Stop;
         }
         let mut step = || -> anyhow::Result<()> {
-            if fixed.is_none() {
-                if let Some(c) = command_sub.latest()? {
-                    if c.seq != running.seq {
-                        match goal_of(&c) {
-                            Ok(goal) => {
-                                tracing::info!(
-                                    "action command {}: {:?}",
-                                    c.seq,
-                                    ActionMode::from_u8(c.mode)
-                                );
-                                core.command_with(&goal, limits_of(&c))?;
-                                running = c;
-                            }
-                            Err(e) => tracing::warn!("action command {} refused: {e:#}", c.seq),
-                        }
+            if fixed.is_none()
+                && let Some(c) = command_sub.latest()?
+                && c.seq != running.seq
+            {
+                match goal_of(&c) {
+                    Ok(goal) => {
+                        tracing::info!(
+                            "action command {}: {:?}",
+                            c.seq,
+                            ActionMode::from_u8(c.mode)
+                        );
+                        core.command_with(&goal, limits_of(&c))?;
+                        running = c;
                     }
+                    Err(e) => tracing::warn!("action command {} refused: {e:#}", c.seq),
                 }
             }
             // Order: odometry, then the fix, then the scan (placed with the

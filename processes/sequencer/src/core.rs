@@ -368,18 +368,18 @@ impl Sequencer {
             self.last_pose = inp.pose;
         }
         self.on_operator(inp);
-        if self.resuming {
-            if let Some(plan) = inp.plan.filter(|p| p.revision == self.revision) {
-                self.resuming = false;
-                self.plan = Some(*plan);
-                self.current = match self.extra.front() {
-                    Some(s) => Some(*s),
-                    None => self.step_at(self.step_index),
-                };
-                self.step_started_ns = inp.now_ns;
-                if self.state != SeqState::Fault && self.current.is_some() {
-                    self.start_step(inp.now_ns, false, "resumed after a restart".into());
-                }
+        if self.resuming
+            && let Some(plan) = inp.plan.filter(|p| p.revision == self.revision)
+        {
+            self.resuming = false;
+            self.plan = Some(*plan);
+            self.current = match self.extra.front() {
+                Some(s) => Some(*s),
+                None => self.step_at(self.step_index),
+            };
+            self.step_started_ns = inp.now_ns;
+            if self.state != SeqState::Fault && self.current.is_some() {
+                self.start_step(inp.now_ns, false, "resumed after a restart".into());
             }
         }
         if let Some(plan) = inp.plan.filter(|p| p.revision != self.revision) {

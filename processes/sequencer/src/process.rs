@@ -92,11 +92,11 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
                 last_command = Some((c, now));
             }
             None => {
-                if let Some((c, at)) = last_command.as_mut() {
-                    if now.saturating_sub(*at) >= REPEAT_NS {
-                        commands.publish(*c)?;
-                        *at = now;
-                    }
+                if let Some((c, at)) = last_command.as_mut()
+                    && now.saturating_sub(*at) >= REPEAT_NS
+                {
+                    commands.publish(*c)?;
+                    *at = now;
                 }
             }
         }
