@@ -249,3 +249,50 @@ impl Drop for TestMesh {
         }
     }
 }
+
+/// How long a mission may take on a loaded 2-core machine in a debug build.
+pub const MISSION_TIMEOUT_S: u64 = 600;
+
+impl TestMesh {
+    /// Start `forkmesh up --sim --mission <file>` (camera view rendered),
+    /// writing its summary and picture into the test folder.
+    pub fn start_mission(&mut self, mission: &Path) -> &mut Self {
+        self.set("sim.render_camera=true");
+        let summary = self.dir.join("summary.json");
+        let svg = self.dir.join("run.svg");
+        let timeout = MISSION_TIMEOUT_S.to_string();
+        self.spawn_args(
+            "up",
+            &[
+                "up",
+                "--sim",
+                "--mission",
+                mission.to_str().unwrap(),
+                "--summary",
+                summary.to_str().unwrap(),
+                "--svg",
+                svg.to_str().unwrap(),
+                "--timeout-s",
+                &timeout,
+            ],
+        )
+    }
+
+    /// Wait for the mission runner to end; its summary, which must say
+    /// completed (with exit code 0).
+    pub fn finish_mission(&mut self) -> serde_json::Value {
+        let status = self
+            .wait_exit("up", Duration::from_secs(MISSION_TIMEOUT_S + 60))
+            .unwrap_or_else(|| panic!("the mission did not end\n{}", self.logs()));
+        let file = self.dir.join("summary.json");
+        let text = std::fs::read_to_string(&file)
+            .unwrap_or_else(|e| panic!("no summary ({e}); exit {status}\n{}", self.logs()));
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert!(
+            status.success() && v["completed"] == serde_json::Value::Bool(true),
+            "exit {status}, summary:\n{text}\n{}",
+            self.logs()
+        );
+        v
+    }
+}

@@ -3,62 +3,15 @@
 //! drivers, PLC bridge, action, camera, deliberative, sequencer), runs the
 //! mission to its end and writes the JSON summary these tests read.
 
-use harness::{TestMesh, repo_root};
+use harness::{MISSION_TIMEOUT_S, TestMesh, repo_root};
 use serde_json::Value;
 use shared::topics;
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-/// How long a mission may take on a loaded 2-core machine in a debug build.
-const MISSION_TIMEOUT_S: u64 = 600;
-
-struct Mission {
-    t: TestMesh,
-    summary: PathBuf,
-}
-
-fn start(name: &str, mission: &str) -> Mission {
+fn start(name: &str, mission: &str) -> TestMesh {
     let mut t = TestMesh::new(name);
-    t.set("sim.render_camera=true");
-    let summary = t.dir.join("summary.json");
-    let svg = t.dir.join("run.svg");
-    let mission = repo_root().join(mission);
-    let timeout = MISSION_TIMEOUT_S.to_string();
-    t.spawn_args(
-        "up",
-        &[
-            "up",
-            "--sim",
-            "--mission",
-            mission.to_str().unwrap(),
-            "--summary",
-            summary.to_str().unwrap(),
-            "--svg",
-            svg.to_str().unwrap(),
-            "--timeout-s",
-            &timeout,
-        ],
-    );
-    Mission { t, summary }
-}
-
-impl Mission {
-    /// Wait for the runner to end; its summary.
-    fn finish(&mut self) -> Value {
-        let status = self
-            .t
-            .wait_exit("up", Duration::from_secs(MISSION_TIMEOUT_S + 60))
-            .unwrap_or_else(|| panic!("the mission did not end\n{}", self.t.logs()));
-        let text = std::fs::read_to_string(&self.summary)
-            .unwrap_or_else(|e| panic!("no summary ({e}); exit {status}\n{}", self.t.logs()));
-        let v: Value = serde_json::from_str(&text).unwrap();
-        assert!(
-            status.success() && v["completed"] == Value::Bool(true),
-            "exit {status}, summary:\n{text}\n{}",
-            self.t.logs()
-        );
-        v
-    }
+    t.start_mission(&repo_root().join(mission));
+    t
 }
 
 fn trace(v: &Value) -> Vec<String> {
@@ -100,8 +53,8 @@ fn assert_placed(v: &Value) {
 
 #[test]
 fn the_paper_mission_picks_and_places_the_pallet_without_a_collision() {
-    let mut m = start("mission_paper", "config/missions/paper.toml");
-    let v = m.finish();
+    let mut t = start("mission_paper", "config/missions/paper.toml");
+    let v = t.finish_mission();
     assert_placed(&v);
     let t = trace(&v);
     // The pick-up with the obstacle on the way, then the transfer and unload.
@@ -131,8 +84,8 @@ fn the_paper_mission_picks_and_places_the_pallet_without_a_collision() {
 
 #[test]
 fn the_blocked_mission_replans_round_the_other_aisle_and_completes() {
-    let mut m = start("mission_blocked", "config/missions/blocked.toml");
-    let v = m.finish();
+    let mut t = start("mission_blocked", "config/missions/blocked.toml");
+    let v = t.finish_mission();
     assert_placed(&v);
     assert!(num(&v, "replans") >= 1.0, "{v:#}");
     let t = trace(&v);
@@ -152,8 +105,8 @@ fn the_blocked_mission_replans_round_the_other_aisle_and_completes() {
 
 #[test]
 fn an_estop_stops_the_vehicle_and_the_mission_resumes_after_the_reset() {
-    let mut m = start("mission_estop", "config/missions/estop.toml");
-    let obs = m.t.observer();
+    let mut t = start("mission_estop", "config/missions/estop.toml");
+    let obs = t.observer();
     let vehicle = obs.subscriber(topics::VEHICLE).unwrap();
     let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
     // Follow the run: when the e-stop is seen, the true speed must reach zero.
@@ -180,7 +133,7 @@ fn an_estop_stops_the_vehicle_and_the_mission_resumes_after_the_reset() {
         stopped < Duration::from_millis(2500),
         "at rest {stopped:?} after the e-stop"
     );
-    let v = m.finish();
+    let v = t.finish_mission();
     assert_placed(&v);
     let t = trace(&v);
     assert!(

@@ -8,13 +8,10 @@
 //! The simulator is the world, not part of the vehicle: it is not killed here
 //! (its restart is covered by tests/supervisor.rs).
 
-use harness::{TestMesh, repo_root};
-use serde_json::Value;
+use harness::{MISSION_TIMEOUT_S, TestMesh, repo_root};
 use shared::msg::{SeqState, SequencerState, StepKind, SupervisorStatus};
 use shared::topics;
 use std::time::{Duration, Instant};
-
-const MISSION_TIMEOUT_S: u64 = 420;
 
 fn short_mission(t: &mut TestMesh) -> std::path::PathBuf {
     let map = std::fs::read_to_string(repo_root().join("config/maps/warehouse.toml")).unwrap();
@@ -52,23 +49,8 @@ fn kill_during(
     when: impl Fn(&SequencerState, f64) -> bool,
 ) {
     let mut t = TestMesh::new(name);
-    t.set("sim.render_camera=true");
     let mission = short_mission(&mut t);
-    let summary = t.dir.join("summary.json");
-    let timeout = MISSION_TIMEOUT_S.to_string();
-    t.spawn_args(
-        "up",
-        &[
-            "up",
-            "--sim",
-            "--mission",
-            mission.to_str().unwrap(),
-            "--summary",
-            summary.to_str().unwrap(),
-            "--timeout-s",
-            &timeout,
-        ],
-    );
+    t.start_mission(&mission);
     let obs = t.observer();
     let states = obs.subscriber(topics::SEQUENCER_STATE).unwrap();
     let sup = obs.subscriber(topics::SUPERVISOR_STATUS).unwrap();
@@ -151,17 +133,8 @@ fn kill_during(
             "moved at {worst_after_rest} m/s while {process} was down"
         );
     }
-    let status = t
-        .wait_exit("up", Duration::from_secs(MISSION_TIMEOUT_S + 60))
-        .unwrap_or_else(|| panic!("the mission did not end\n{}", t.logs()));
-    let text = std::fs::read_to_string(&summary)
-        .unwrap_or_else(|e| panic!("no summary ({e})\n{}", t.logs()));
-    let v: Value = serde_json::from_str(&text).unwrap();
-    assert!(
-        status.success() && v["completed"] == Value::Bool(true),
-        "exit {status}:\n{text}\n{}",
-        t.logs()
-    );
+    let v = t.finish_mission();
+    let text = format!("{v:#}");
     assert_eq!(v["collisions"].as_f64(), Some(0.0), "{text}");
     assert_eq!(v["tasks_completed"].as_f64(), Some(1.0), "{text}");
     assert!(
