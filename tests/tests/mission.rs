@@ -5,6 +5,7 @@
 
 use harness::{MISSION_TIMEOUT_S, TestMesh, repo_root};
 use serde_json::Value;
+use shared::msg::SeqState;
 use shared::topics;
 use std::time::{Duration, Instant};
 
@@ -139,5 +140,71 @@ fn an_estop_stops_the_vehicle_and_the_mission_resumes_after_the_reset() {
     assert!(
         in_order(&t, &["fault", "path-tracking", "fork-down"]),
         "{t:?}"
+    );
+}
+
+/// `forkmesh task` against a running mesh: a task it cannot do is refused
+/// with the reason, a good one is accepted and run, `--cancel` stops it.
+#[test]
+fn tasks_from_the_command_line_are_checked_run_and_cancelled() {
+    let mut t = TestMesh::new("mission_cli");
+    t.spawn_args("up", &["up", "--sim"]);
+    let obs = t.observer();
+    let states = obs.subscriber(topics::SEQUENCER_STATE).unwrap();
+    let run = |args: &[&str]| {
+        let out = t
+            .command(args, "task")
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        (out.status.success(), text)
+    };
+    // The deliberative layer answers once the mesh is up.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let (ok, text) = loop {
+        let r = run(&[
+            "task", "--pallet", "P9", "--from", "pickup", "--to", "drop", "--wait-s", "2",
+        ]);
+        if !r.1.contains("no answer") || Instant::now() > deadline {
+            break r;
+        }
+    };
+    assert!(
+        !ok && text.contains("unknown pallet `P9`"),
+        "{text}\n{}",
+        t.logs()
+    );
+    let (ok, text) = run(&["task", "--pallet", "P1", "--from", "drop", "--to", "pickup"]);
+    assert!(!ok && text.contains("is not at `drop`"), "{text}");
+    let (ok, text) = run(&["task", "--pallet", "P1", "--from", "pickup", "--to", "drop"]);
+    assert!(ok && text.contains("accepted"), "{text}");
+    // The sequencer starts it: path tracking toward the pick-up.
+    let moving = harness::wait_until(Duration::from_secs(30), || {
+        states
+            .drain()
+            .unwrap()
+            .into_iter()
+            .find(|s| SeqState::from_u8(s.state) == SeqState::PathTracking)
+    });
+    assert!(moving.is_some(), "the task never ran\n{}", t.logs());
+    let (ok, text) = run(&["task", "--cancel"]);
+    assert!(ok && text.contains("cancelled"), "{text}");
+    let idle = harness::wait_until(Duration::from_secs(10), || {
+        states
+            .drain()
+            .unwrap()
+            .into_iter()
+            .find(|s| SeqState::from_u8(s.state) == SeqState::Idle)
+    });
+    assert!(
+        idle.is_some(),
+        "the cancelled task still runs\n{}",
+        t.logs()
     );
 }

@@ -142,6 +142,7 @@ fn kill_during(
         "{text}"
     );
     let restarts = v["restarts"].as_array().unwrap();
+    println!("{process}: restarts {}", v["restarts"]);
     assert!(
         restarts.iter().any(|r| r["process"] == process),
         "the summary lists no restart of {process}:\n{text}"
