@@ -159,6 +159,11 @@ impl Deliberative {
                 .insert(q.pallet.clone(), Location::At(q.to.clone()));
         }
         self.planner.check(&task, &inv)?;
+        if matches!(self.status, PlanStatus::Failed | PlanStatus::Cancelled) {
+            // A new task after a failure or a cancel: a fresh start.
+            self.status = PlanStatus::Idle;
+            self.revision += 1;
+        }
         tracing::info!(
             "task accepted: {} from {} to {} ({} queued before it)",
             task.pallet,
@@ -176,6 +181,7 @@ impl Deliberative {
     pub fn cancel(&mut self) {
         if let Some(r) = self.running.take() {
             tracing::warn!("task {} cancelled", r.id);
+            self.tasks_total -= 1;
             // Where the pallet ends up is not known: the operator will say.
             self.status = PlanStatus::Cancelled;
             self.revision += 1;
@@ -224,6 +230,9 @@ impl Deliberative {
 
     /// What the sequencer reports.
     pub fn on_sequencer(&mut self, s: &SequencerState) {
+        // A sequencer that restarted without its checkpoint counts from 0.
+        self.seen_replans = self.seen_replans.min(s.replan_requests);
+        self.seen_completed = self.seen_completed.min(s.tasks_completed);
         if s.replan_requests > self.seen_replans {
             self.seen_replans = s.replan_requests;
             if self.running.as_ref().is_some_and(|r| r.id == s.task_id) {
@@ -232,7 +241,8 @@ impl Deliberative {
         }
         if s.tasks_completed > self.seen_completed {
             self.seen_completed = s.tasks_completed;
-            if let Some(r) = self.running.take().filter(|r| r.id == s.task_id) {
+            if self.running.as_ref().is_some_and(|r| r.id == s.task_id) {
+                let r = self.running.take().expect("checked");
                 tracing::info!("task {} done: {} at {}", r.id, r.spec.pallet, r.spec.to);
                 self.inventory
                     .pallets
@@ -246,6 +256,7 @@ impl Deliberative {
             && self.running.as_ref().is_some_and(|r| r.id == s.task_id)
         {
             self.status = PlanStatus::Failed;
+            self.revision += 1;
             self.reason = format!("the sequencer failed: {}", msg::text(&s.reason));
             tracing::error!("task {}: {}", s.task_id, self.reason);
             self.running = None;
@@ -263,8 +274,19 @@ impl Deliberative {
             return;
         };
         let from = self.pose.unwrap_or(step.goal);
+        // The leg from a free point (where the vehicle stood) to the first
+        // node failed: leave out the edge from the node nearest that point.
+        let a = if a == NOT_A_NODE {
+            self.planner
+                .graph
+                .nearest(from.x, from.y)
+                .and_then(|n| self.planner.graph.node(n))
+                .map_or(NOT_A_NODE, |n| n as u16)
+        } else {
+            a
+        };
         let start = (a != NOT_A_NODE).then_some(usize::from(a));
-        if a != NOT_A_NODE && b != NOT_A_NODE {
+        if a != NOT_A_NODE && b != NOT_A_NODE && a != b {
             r.failed.push((usize::from(a), usize::from(b)));
         }
         let to_site = if i == 0 { &r.spec.from } else { &r.spec.to };
@@ -289,6 +311,7 @@ impl Deliberative {
             Err(e) => {
                 tracing::error!("task {}: no route left: {e}", r.id);
                 self.status = PlanStatus::Failed;
+                self.revision += 1;
                 self.reason = format!("replan failed: {e}");
                 self.running = None;
             }
@@ -340,6 +363,8 @@ impl Deliberative {
         if self.tasks_total > 0 && self.tasks_done == self.tasks_total {
             if self.status != PlanStatus::Done {
                 tracing::info!("all {} task(s) done", self.tasks_done);
+                // A new revision: the sequencer takes Done as a change of plan.
+                self.revision += 1;
                 self.changed = true;
             }
             self.status = PlanStatus::Done;
@@ -553,6 +578,33 @@ mod tests {
         // Moving it again from the pick-up is refused with the reason.
         let e = d.submit(paper_task()).unwrap_err();
         assert!(e.to_string().contains("is not at `pickup`"), "{e}");
+    }
+
+    #[test]
+    fn after_a_cancel_the_next_task_runs_and_the_mission_can_end() {
+        let mut d = core();
+        d.submit(paper_task()).unwrap();
+        let p1 = d.poll(1).unwrap();
+        d.cancel();
+        let p2 = d.poll(2).unwrap();
+        assert_eq!(p2.status, PlanStatus::Cancelled as u8);
+        assert!(p2.revision > p1.revision);
+        assert_eq!(p2.tasks_total, 0, "the cancelled task is not owed");
+        d.submit(paper_task()).unwrap();
+        let p3 = d.poll(3).unwrap();
+        assert_eq!((p3.status, p3.task_id), (PlanStatus::Active as u8, 2));
+        assert!(p3.revision > p2.revision);
+        d.on_sequencer(&SequencerState {
+            task_id: 2,
+            tasks_completed: 1,
+            ..Default::default()
+        });
+        let p4 = d.poll(4).unwrap();
+        assert_eq!(
+            (p4.status, p4.tasks_done, p4.tasks_total),
+            (PlanStatus::Done as u8, 1, 1)
+        );
+        assert!(p4.revision > p3.revision, "Done is a new revision");
     }
 
     #[test]

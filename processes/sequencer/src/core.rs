@@ -136,6 +136,7 @@ pub struct Resume {
     /// The last action command's seq: a restarted sequencer counts on from
     /// it, so that its first command is new to the action process.
     pub command_seq: u64,
+    pub paused_by_operator: bool,
 }
 
 /// What a tick decided.
@@ -147,6 +148,9 @@ pub struct Output {
     /// published: the `seq` is left to the publisher).
     pub transitions: Vec<SequencerState>,
 }
+
+/// A restarted sequencer's first command seq is this far past the saved one.
+const RESUME_SEQ_GAP: u64 = 1000;
 
 /// A via point more than this off the heading is behind: turn to it first.
 const BEHIND_RAD: f64 = 1.75;
@@ -257,6 +261,7 @@ impl Sequencer {
             operator_seq: self.operator_seq,
             fault_safety: self.fault == Some(FaultCause::Safety),
             command_seq: self.command.seq,
+            paused_by_operator: self.paused_by_operator,
         }
     }
 
@@ -290,7 +295,10 @@ impl Sequencer {
         self.missed_engagements = r.missed_engagements;
         self.transitions = r.transitions;
         self.operator_seq = r.operator_seq;
-        self.command.seq = r.command_seq;
+        // Well past the last saved seq: the predecessor may have published
+        // commands after its last checkpoint.
+        self.command.seq = r.command_seq + RESUME_SEQ_GAP;
+        self.paused_by_operator = r.paused_by_operator;
         let state = SeqState::from_u8(r.state);
         if r.fault_safety {
             // A fault held before the restart is held still: only a reset clears it.
@@ -582,6 +590,10 @@ impl Sequencer {
     fn fail(&mut self, now_ns: u64, why: String) {
         tracing::error!("task {}: {why}", self.task_id);
         self.stand(now_ns);
+        // Nothing to resume: a reset or a pause must not restart the step.
+        self.current = None;
+        self.plan = None;
+        self.extra.clear();
         self.go(SeqState::Failed, why);
     }
 
@@ -634,11 +646,19 @@ impl Sequencer {
             (SeqState::Fault, Some(FaultCause::Safety)) if self.reset_pressed && armed => {
                 self.reset_pressed = false;
                 self.fault = None;
-                self.release(now, "reset by the operator".into());
+                if pause {
+                    self.enter_hold(now, SeqState::Paused, "reset, and still paused".into());
+                } else {
+                    self.release(now, "reset by the operator".into());
+                }
             }
             (SeqState::Fault, Some(FaultCause::Trip)) if armed && !tripped => {
                 self.fault = None;
-                self.release(now, "the PLC is armed again".into());
+                if pause {
+                    self.enter_hold(now, SeqState::Paused, "armed, and still paused".into());
+                } else {
+                    self.release(now, "the PLC is armed again".into());
+                }
             }
             (SeqState::Paused, _) if !pause => {
                 self.release(now, "resumed".into());
@@ -654,6 +674,8 @@ impl Sequencer {
     }
 
     fn release(&mut self, now_ns: u64, why: String) {
+        // The step's time runs again from now: a long hold is not the step's.
+        self.step_started_ns = now_ns;
         if self.current.is_some() {
             self.start_step(now_ns, false, why);
         } else {
@@ -713,7 +735,7 @@ impl Sequencer {
                     .step_at(engage_index)
                     .is_some_and(|s| StepKind::from_u8(s.kind) == StepKind::Engage);
                 let approach = self.step_at(engage_index.saturating_sub(1));
-                if !is_engage || self.missed_engagements > self.p.engage_retries {
+                if !is_engage || self.engage_attempts > self.p.engage_retries {
                     self.fail(
                         now,
                         format!(
@@ -1414,6 +1436,29 @@ mod tests {
         // The travel goes on from the via point it had reached.
         assert_eq!(r.sq.state(), SeqState::PathTracking);
         assert_eq!((r.cmd.via_count, r.cmd.via_x_m[1]), (3, 10.0));
+    }
+
+    #[test]
+    fn a_hold_longer_than_the_step_timeout_does_not_fail_the_step() {
+        let mut r = Run::new(plan(1, 1, &[straight()]));
+        r.tick(None);
+        r.operator = Some(OperatorCommand {
+            seq: 1,
+            pause: true,
+            ..Default::default()
+        });
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::Paused);
+        r.now += 300 * S; // longer than step_timeout_s
+        r.tick(None);
+        r.operator = Some(OperatorCommand {
+            seq: 2,
+            resume: true,
+            ..Default::default()
+        });
+        r.tick(None);
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::PathTracking, "{}", r.sq.reason);
     }
 
     #[test]
