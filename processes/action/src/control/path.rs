@@ -311,8 +311,10 @@ mod tests {
         let expect = p.v_max_mps - START_LEAD_M / p.gains.k_q();
         assert!((o.s_dot_mps - expect).abs() < 1e-9, "{o:?}");
         assert!(o.command.v_mps >= 0.0);
+        // Farther than v_max k_q from the goal: the goal waits.
+        let far = p.v_max_mps * p.gains.k_q() + 1.0;
         let mut t = PathTracker::new(path, Direction::Forward);
-        let o = t.step(&p, Pose2::new(0.0, 3.0, 3.0), None, p.period_s);
+        let o = t.step(&p, Pose2::new(0.0, far, 3.0), None, p.period_s);
         assert_eq!(o.s_dot_mps, 0.0);
         assert!(o.command.is_finite());
     }
