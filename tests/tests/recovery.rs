@@ -1,7 +1,8 @@
 //! Failure recovery during a mission (issue 6): each process of the vehicle
 //! is SIGKILLed once, at a moment when it matters; the supervisor restarts
 //! it, the mission still completes without a collision, and while the action
-//! process or the PLC bridge is down the vehicle stands.
+//! process or the PLC bridge is down the PLC's drive set-point is zero within
+//! the deadline and the truck only brakes.
 //!
 //! A short mission keeps this affordable: the vehicle starts in the aisle
 //! 4 m before the pick-up's approach (the whole pick-and-place, ~2 minutes).
@@ -79,58 +80,76 @@ fn kill_during(
         }
         std::thread::sleep(Duration::from_millis(10));
     };
-    let restarts_before = status
-        .as_ref()
-        .and_then(|s| {
-            s.rows()
-                .iter()
-                .find(|r| r.name() == process)
-                .map(|r| r.restarts)
-        })
-        .unwrap_or(0);
     // SAFETY: kill(2) on a child of the mesh.
     unsafe {
         libc::kill(pid as i32, libc::SIGKILL);
     }
     let killed = Instant::now();
+    let kill_ns = shared::clock::now_ns();
     if stands {
-        // At rest, and at rest until the process is ready again.
-        let mut at_rest = None;
-        let mut worst_after_rest: f64 = 0.0;
+        let vehicle = obs.subscriber(topics::VEHICLE).unwrap();
+        let motor = obs.subscriber(topics::MOTOR_COMMAND).unwrap();
+        // While it is down (until the restarted process is ready): the PLC's
+        // drive set-point goes to zero within the deadline (the bridge's
+        // 150 ms command deadline, or the PLC's 200 ms watchdog when the
+        // bridge itself is gone, plus a cycle), and from then on the truck
+        // only brakes: it never speeds up, and it stands if the process is
+        // down long enough. A restart can be quicker than the braking.
+        let (mut zero_at, mut speed_at_zero, mut at_rest) = (None, 0.0_f64, None);
+        let mut worst_rise: f64 = 0.0;
         loop {
             assert!(
                 killed.elapsed() < Duration::from_secs(30),
                 "{process} not back within 30 s\n{}",
                 t.logs()
             );
+            // Back: the restarted process's first output (fresh data flows).
+            let back = match process {
+                "plc-bridge" => vehicle
+                    .latest()
+                    .unwrap()
+                    .is_some_and(|v| v.stamp_ns > kill_ns),
+                _ => motor
+                    .latest()
+                    .unwrap()
+                    .is_some_and(|c| c.stamp_ns > kill_ns),
+            };
+            if back {
+                break;
+            }
             if let Some(tr) = truth.latest().unwrap() {
-                match at_rest {
-                    None if tr.v_mps.abs() < 0.01 => at_rest = Some(killed.elapsed()),
-                    Some(_) => worst_after_rest = worst_after_rest.max(tr.v_mps.abs()),
+                let v = tr.v_mps.abs();
+                match zero_at {
+                    None if tr.plc_setpoint_v_mps == 0.0 => {
+                        zero_at = Some(killed.elapsed());
+                        speed_at_zero = v;
+                    }
+                    Some(_) => {
+                        worst_rise = worst_rise.max(v - speed_at_zero);
+                        speed_at_zero = speed_at_zero.min(v);
+                        if v < 0.01 && at_rest.is_none() {
+                            at_rest = Some(killed.elapsed());
+                        }
+                    }
                     None => {}
                 }
             }
-            let back = sup.latest().unwrap().is_some_and(|s| {
-                s.rows()
-                    .iter()
-                    .any(|r| r.name() == process && r.restarts > restarts_before && r.ready)
-            });
-            if back && at_rest.is_some() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(5));
+            std::thread::sleep(Duration::from_millis(2));
         }
-        let rest = at_rest.unwrap();
-        println!("{process} killed at {speed:.2} m/s: at rest after {rest:?}");
-        // The bridge's 150 ms command deadline or the PLC's 200 ms watchdog,
-        // then the drive brakes the truck from at most 0.8 m/s.
+        let back_after = killed.elapsed();
+        println!(
+            "{process} killed at {speed:.2} m/s: zero set-point after {zero_at:?}, at rest after {at_rest:?}, back after {back_after:?}"
+        );
+        // Back before any deadline ran out is as safe: the commands that
+        // reach the PLC are fresh again.
+        let zero = zero_at.unwrap_or(back_after);
         assert!(
-            rest < Duration::from_millis(1500),
-            "at rest {rest:?} after the kill"
+            zero < Duration::from_millis(400),
+            "no zero set-point within 400 ms of the kill ({zero:?})"
         );
         assert!(
-            worst_after_rest < 0.02,
-            "moved at {worst_after_rest} m/s while {process} was down"
+            worst_rise < 0.02,
+            "sped up by {worst_rise} m/s while {process} was down"
         );
     }
     let v = t.finish_mission();
