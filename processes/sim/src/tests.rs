@@ -23,16 +23,8 @@ fn sim() -> Sim {
 
 fn event(kind: EventKind) -> EventSpec {
     EventSpec {
-        kind,
         name: "e".into(),
-        at_s: None,
-        near: None,
-        x_m: 0.0,
-        y_m: 0.0,
-        r_m: 0.0,
-        points: Vec::new(),
-        for_s: None,
-        reset_after_s: None,
+        ..EventSpec::of(kind)
     }
 }
 

@@ -70,6 +70,23 @@ pub struct EventSpec {
 }
 
 impl EventSpec {
+    /// An event of `kind` firing from the start, everything else empty
+    /// (to be filled in: tests, events made in code).
+    pub fn of(kind: EventKind) -> Self {
+        Self {
+            kind,
+            name: String::new(),
+            at_s: None,
+            near: None,
+            x_m: 0.0,
+            y_m: 0.0,
+            r_m: 0.0,
+            points: Vec::new(),
+            for_s: None,
+            reset_after_s: None,
+        }
+    }
+
     /// Has the trigger fired, at simulated time `t_s` with the vehicle at (x, y)?
     pub fn triggered(&self, t_s: f64, x: f64, y: f64) -> bool {
         match (self.at_s, self.near) {
