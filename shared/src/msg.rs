@@ -102,6 +102,11 @@ pub mod plc_status {
     pub const DRIVE_READY: u16 = 1 << 4;
     /// The fork's load sensor (a pressure switch on the lift cylinder) sees a load.
     pub const LOAD: u16 = 1 << 5;
+    /// The e-stop or a bumper was pressed and the PLC holds the motors off
+    /// until a fault reset at standstill with zero set-points, whatever the
+    /// contact does now (bits 0-2 show the contacts themselves).
+    pub const ESTOP_LATCHED: u16 = 1 << 6;
+    pub const BUMPER_LATCHED: u16 = 1 << 7;
 }
 
 /// resource/vehicle: what the PLC measured, read by the bridge.
@@ -138,6 +143,12 @@ pub struct VehicleState {
     pub command_written_ns: u64,
     /// The fork carries a load (PLC status bit 5).
     pub loaded: bool,
+    /// The PLC holds an e-stop or bumper latch (status bits 6-7): only an
+    /// operator's reset at standstill clears it.
+    pub safety_latched: bool,
+    /// The bridge holds zero after a re-arm until a motor command stamped
+    /// after it arrives.
+    pub rearm_hold: bool,
 }
 
 /// Who produced a motor command.
@@ -436,6 +447,76 @@ pub mod direction {
     pub const BACKWARD: u8 = 2;
 }
 
+/// Bits of [`ActionCommand::flags`].
+pub mod action_flags {
+    /// A docking move (engage, place): the protective field is muted inside
+    /// the load's bay at the goal, where the pallet or the rack must be.
+    pub const DOCK: u8 = 1 << 0;
+}
+
+/// Bits of [`ActionStatus::stale_inputs`]: which input is past its deadline.
+pub mod stale_input {
+    pub const POSE: u8 = 1 << 0;
+    pub const SCAN: u8 = 1 << 1;
+    pub const VEHICLE: u8 = 1 << 2;
+    pub const COMMAND: u8 = 1 << 3;
+
+    /// "pose, scan" for the bits set.
+    pub fn names(bits: u8) -> String {
+        let names = [
+            (POSE, "pose"),
+            (SCAN, "scan"),
+            (VEHICLE, "vehicle"),
+            (COMMAND, "command"),
+        ];
+        names
+            .iter()
+            .filter(|(b, _)| bits & b != 0)
+            .map(|(_, n)| *n)
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// Why the action process holds a protective stop ([`ActionStatus::protective`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum ProtectiveStop {
+    #[default]
+    None = 0,
+    /// An input is past its deadline (see [`ActionStatus::stale_inputs`]).
+    Stale = 1,
+    /// Something is in the protective field ahead.
+    FieldFront = 2,
+    /// Something is in the protective field behind (remembered: the laser looks ahead).
+    FieldRear = 3,
+    /// Reversing into space the laser has not seen free lately.
+    RearUnseen = 4,
+}
+
+impl ProtectiveStop {
+    pub fn from_u8(v: u8) -> Option<Self> {
+        Some(match v {
+            0 => Self::None,
+            1 => Self::Stale,
+            2 => Self::FieldFront,
+            3 => Self::FieldRear,
+            4 => Self::RearUnseen,
+            _ => return None,
+        })
+    }
+
+    pub fn label(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Stale => "stale input",
+            Self::FieldFront => "protective field ahead",
+            Self::FieldRear => "protective field behind",
+            Self::RearUnseen => "way behind not seen",
+        }
+    }
+}
+
 /// sequencer/action_command: what the action process is to do now.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("forkmesh::ActionCommand")]
@@ -450,6 +531,8 @@ pub struct ActionCommand {
     /// See [`direction`].
     pub direction: u8,
     pub via_count: u16,
+    /// See [`action_flags`].
+    pub flags: u8,
     /// Configuration control's goal; avoidance's goal (the next via point).
     pub goal_x_m: f64,
     pub goal_y_m: f64,
@@ -474,6 +557,7 @@ impl Default for ActionCommand {
             mode: ActionMode::Idle as u8,
             direction: direction::AUTO,
             via_count: 0,
+            flags: 0,
             goal_x_m: 0.0,
             goal_y_m: 0.0,
             goal_theta_rad: 0.0,
@@ -510,6 +594,10 @@ pub struct ActionStatus {
     pub blocked: bool,
     pub stale_pose: bool,
     pub stale_scan: bool,
+    /// Every input past its deadline ([`stale_input`] bits).
+    pub stale_inputs: u8,
+    /// [`ProtectiveStop`] as u8: why the truck is being stopped, if it is.
+    pub protective: u8,
     pub next_via: u16,
     /// Eq. (16) while avoiding, NaN otherwise.
     pub v_value: f64,
@@ -619,6 +707,8 @@ pub struct PlanStep {
     /// See [`direction`].
     pub direction: u8,
     pub via_count: u16,
+    /// See [`action_flags`].
+    pub flags: u8,
     /// Graph node of each via point ([`NOT_A_NODE`] for others).
     pub via_node: [u16; MAX_VIA_POINTS],
     pub via_x_m: [f64; MAX_VIA_POINTS],
@@ -643,6 +733,7 @@ impl Default for PlanStep {
             kind: StepKind::None as u8,
             direction: direction::AUTO,
             via_count: 0,
+            flags: 0,
             via_node: [NOT_A_NODE; MAX_VIA_POINTS],
             via_x_m: [0.0; MAX_VIA_POINTS],
             via_y_m: [0.0; MAX_VIA_POINTS],

@@ -7,4 +7,5 @@
 pub mod control;
 pub mod offline;
 pub mod process;
+pub mod protective;
 pub mod scan_synth;

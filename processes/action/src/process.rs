@@ -26,11 +26,15 @@ use crate::control::{
     CollisionAvoidance, Command, ConfigurationControl, ControlParams, Direction, Obstacle,
     ObstacleMemory, Path, PathTracker, Pose2, PoseEstimator,
 };
+use crate::protective::field::Mute;
+use crate::protective::{Protection, StepInputs};
 use anyhow::Context;
 use iceoryx2::prelude::*;
 use shared::config::VehicleConfig;
 use shared::ipc::{Domain, Mesh};
-use shared::msg::{CommandMode, MotorCommand, Pose, Scan, VehicleState};
+use shared::msg::{
+    CommandMode, MotorCommand, Pose, ProtectiveStop, Scan, VehicleState, stale_input,
+};
 use shared::topics;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
@@ -68,12 +72,15 @@ pub struct ActionLimits {
     pub v_max_mps: Option<f64>,
     /// Fork set-point (None: hold the fork where it is when the action starts).
     pub fork_m: Option<f64>,
+    /// A docking move: the protective field is muted in the bay at the goal.
+    pub dock: bool,
 }
 
 impl ActionLimits {
     pub const NONE: Self = Self {
         v_max_mps: None,
         fork_m: None,
+        dock: false,
     };
 }
 
@@ -102,6 +109,10 @@ pub struct TickStatus {
     pub distance_m: f64,
     pub stale_pose: bool,
     pub stale_scan: bool,
+    /// Every input past its deadline ([`stale_input`] bits).
+    pub stale_inputs: u8,
+    /// Why the truck is being stopped, if it is.
+    pub protective: ProtectiveStop,
 }
 
 /// The decisions of the action process, as a pure function of the samples
@@ -119,6 +130,18 @@ pub struct ActionCore {
     fork_m: Option<f64>,
     pose_deadline_ns: u64,
     scan_deadline_ns: u64,
+    vehicle_deadline_ns: u64,
+    /// The running command is abandoned (protective stop) after this, unless
+    /// refreshed (None: a fixed command that needs none).
+    command_deadline_ns: Option<u64>,
+    /// The protective field, the rear protection and the stop ramp.
+    protection: Protection,
+    /// The command sent last (a protective stop ramps down from it).
+    last_out: Command,
+    /// Inside a docking move (engage, place): the bay to mute.
+    dock: bool,
+    /// The fork height held while the command is stale.
+    fork_hold_m: Option<f64>,
     estimator: PoseEstimator,
     /// Stamp of the last valid fix.
     fix_stamp_ns: u64,
@@ -129,10 +152,14 @@ pub struct ActionCore {
     obstacles: Vec<Obstacle>,
     memory: ObstacleMemory,
     scan_points: Vec<(f64, f64)>,
+    /// The LRF's pose when the newest scan was taken.
+    sensor: Option<Pose2>,
     active: Active,
     seq: u64,
     /// When the previous step ran (its dt is the time since).
     last_tick_ns: u64,
+    /// Body front, fork length, width (the docking bay).
+    geometry: (f64, f64, f64),
     /// What the next step is computed on the arrival of.
     trigger: (u8, u64),
 }
@@ -147,8 +174,19 @@ impl ActionCore {
             fork_tolerance_m: cfg.mission.fork_tolerance_m,
             sweep_m: crate::control::turn::sweep_radius(cfg),
             fork_m: None,
-            pose_deadline_ns: cfg.control.pose_deadline_ms * 1_000_000,
-            scan_deadline_ns: cfg.control.scan_deadline_ms * 1_000_000,
+            pose_deadline_ns: cfg.control.pose_deadline_ms.saturating_mul(1_000_000),
+            scan_deadline_ns: cfg.control.scan_deadline_ms.saturating_mul(1_000_000),
+            vehicle_deadline_ns: cfg.safety.vehicle_deadline_ms.saturating_mul(1_000_000),
+            command_deadline_ns: None,
+            protection: Protection::new(cfg),
+            last_out: Command::ZERO,
+            dock: false,
+            fork_hold_m: None,
+            geometry: (
+                cfg.geometry.front_m,
+                cfg.geometry.fork_length_m,
+                cfg.geometry.width_m,
+            ),
             fix_stamp_ns: 0,
             predicted_ns: 0,
             vehicle: None,
@@ -156,6 +194,7 @@ impl ActionCore {
             obstacles: Vec::new(),
             memory: ObstacleMemory::new(crate::offline::OBSTACLE_MEMORY_S),
             scan_points: Vec::new(),
+            sensor: None,
             active: Active::Idle,
             seq: 0,
             last_tick_ns: 0,
@@ -179,6 +218,8 @@ impl ActionCore {
             self.params.v_max_mps = v.min(self.base.v_max_mps);
         }
         self.fork_m = limits.fork_m.filter(|f| f.is_finite());
+        self.dock = limits.dock;
+        self.fork_hold_m = None;
         self.active = match goal {
             ActionGoal::Idle => Active::Idle,
             ActionGoal::Fork { height_m } => {
@@ -197,10 +238,21 @@ impl ActionCore {
         Ok(())
     }
 
+    /// The running command holds until `deadline_ns` (a refresh moves it on);
+    /// None: no deadline (a fixed command, `forkmesh run action --goal`).
+    pub fn set_command_deadline(&mut self, deadline_ns: Option<u64>) {
+        self.command_deadline_ns = deadline_ns;
+    }
+
+    /// Odometry is integrated only while the PLC's measurement is fresh: a
+    /// stale speed is not the speed the truck has.
     fn propagate(&mut self, now_ns: u64) {
+        let fresh = |v: &VehicleState| {
+            shared::clock::age_ns(v.stamp_ns, now_ns) <= self.vehicle_deadline_ns
+        };
         if let (true, Some(v)) = (
             now_ns > self.predicted_ns && self.predicted_ns != 0,
-            self.vehicle,
+            self.vehicle.filter(fresh),
         ) {
             let dt = (now_ns - self.predicted_ns) as f64 * 1e-9;
             self.estimator
@@ -234,6 +286,9 @@ impl ActionCore {
             return;
         };
         self.scan_stamp_ns = s.stamp_ns;
+        let m = self.params.obstacles.lrf_mount;
+        self.sensor = Some(pose.compose(m.x, m.y, m.theta));
+        self.protection.on_scan(pose.compose(m.x, m.y, m.theta), s);
         let pts = crate::control::scan_to_points(s, pose, &self.params.obstacles);
         self.scan_points = pts.iter().map(|p| (p.x_m, p.y_m)).collect();
         let seen = crate::control::obstacles_from_points(&pts, pose, &self.params.obstacles);
@@ -245,24 +300,66 @@ impl ActionCore {
         );
     }
 
-    /// One control period at `now_ns`.
+    /// Which inputs are past their deadlines at `now_ns` ([`stale_input`] bits).
+    pub fn stale_inputs(&self, now_ns: u64) -> u8 {
+        let age = |t: u64| shared::clock::age_ns(t, now_ns);
+        let mut bits = 0;
+        if age(self.fix_stamp_ns) > self.pose_deadline_ns {
+            bits |= stale_input::POSE;
+        }
+        if age(self.scan_stamp_ns) > self.scan_deadline_ns {
+            bits |= stale_input::SCAN;
+        }
+        if self
+            .vehicle
+            .is_none_or(|v| age(v.stamp_ns) > self.vehicle_deadline_ns)
+        {
+            bits |= stale_input::VEHICLE;
+        }
+        if self.command_deadline_ns.is_some_and(|d| now_ns > d) {
+            bits |= stale_input::COMMAND;
+        }
+        bits
+    }
+
+    /// The docking bay at the running goal: from the goal's carriage to past
+    /// the fork's tips, a little wider than the body.
+    fn mute(&self) -> Option<Mute> {
+        if !self.dock {
+            return None;
+        }
+        let goal = match &self.active {
+            Active::Config(c) => c.goal(),
+            _ => return None,
+        };
+        let (front, fork, width) = self.geometry;
+        Some(Mute {
+            at: goal,
+            x0_m: front - 0.05,
+            x1_m: front + fork + 0.5,
+            half_width_m: width / 2.0 + 0.25,
+        })
+    }
+
+    /// One control period at `now_ns`: the running law, then the protective
+    /// stop's rule ([`crate::protective`]) on what it asks.
     pub fn tick(&mut self, now_ns: u64) -> (MotorCommand, TickStatus) {
         self.propagate(now_ns);
-        let p = &self.params;
         // The time since the previous step, within (0, 2 periods]: a step on a
         // pose's arrival comes between periodic ones.
+        let period = self.params.period_s;
         let dt = match self.last_tick_ns {
-            0 => p.period_s,
-            last => ((now_ns.saturating_sub(last)) as f64 * 1e-9).clamp(1e-4, 2.0 * p.period_s),
+            0 => period,
+            last => ((now_ns.saturating_sub(last)) as f64 * 1e-9).clamp(1e-4, 2.0 * period),
         };
         self.last_tick_ns = now_ns;
-        let pose_age = shared::clock::age_ns(self.fix_stamp_ns, now_ns);
-        let scan_age = shared::clock::age_ns(self.scan_stamp_ns, now_ns);
+        let stale = self.stale_inputs(now_ns);
         let mut st = TickStatus {
             v_value: f64::NAN,
             distance_m: f64::NAN,
-            stale_pose: pose_age > self.pose_deadline_ns,
-            stale_scan: scan_age > self.scan_deadline_ns,
+            stale_pose: stale & stale_input::POSE != 0,
+            stale_scan: stale & stale_input::SCAN != 0,
+            stale_inputs: stale,
             ..Default::default()
         };
         let pose = if st.stale_pose {
@@ -278,15 +375,106 @@ impl ActionCore {
         if self.fork_m.is_none() {
             self.fork_m = fork_now;
         }
-        let (cmd, mode) = match (&mut self.active, pose) {
-            (Active::Idle, _) => (Command::ZERO, CommandMode::Idle),
-            (Active::Fork(h), _) => {
+        let moving = !matches!(self.active, Active::Idle | Active::Fork(_));
+        let (wish, mode) = match (pose, stale) {
+            (Some(pose), 0) => self.law(pose, steer, dt, &mut st),
+            // A moving mode with a stale input: the law is not stepped.
+            _ if moving => (Command::ZERO, CommandMode::Auto),
+            _ => self.law(pose.unwrap_or_default(), steer, dt, &mut st),
+        };
+        if matches!(self.active, Active::Avoid(_)) {
+            source = source.max(self.scan_stamp_ns);
+        }
+        let cmd = if !moving {
+            wish
+        } else if stale != 0 {
+            let v = self.protection.stale(self.last_out, dt);
+            st.protective = v.stop;
+            v.command
+        } else {
+            let scan = std::mem::take(&mut self.scan_points);
+            let v = self.protection.filter(&StepInputs {
+                now_ns,
+                dt_s: dt,
+                pose: pose.unwrap_or_default(),
+                wish,
+                previous: self.last_out,
+                measured_v_mps: self.vehicle.map_or(0.0, |v| v.speed_mps),
+                scan: &scan,
+                sensor: self.sensor,
+                mute: self.mute(),
+                v_limit_mps: self.params.v_max_mps,
+            });
+            self.scan_points = scan;
+            st.protective = v.stop;
+            v.command
+        };
+        let cmd = if cmd.is_finite() { cmd } else { Command::ZERO };
+        // What the law asked is not what is sent: its limiter goes on from
+        // what was sent, so that it ramps up again from there.
+        if cmd != wish {
+            if let Some(l) = self.limiter() {
+                l.reset(cmd);
+            }
+        }
+        self.last_out = cmd;
+        // A stale command holds the fork where it is: the fork moves on the
+        // sequencer's word only.
+        let fork = if stale & stale_input::COMMAND != 0 {
+            *self
+                .fork_hold_m
+                .get_or_insert(fork_now.or(self.fork_m).unwrap_or(0.0))
+        } else {
+            self.fork_hold_m = None;
+            self.fork_m.unwrap_or(0.0)
+        };
+        self.seq += 1;
+        let msg = MotorCommand {
+            stamp_ns: now_ns,
+            source_stamp_ns: source,
+            seq: self.seq,
+            v_mps: cmd.v_mps,
+            steer_rad: cmd.steer_rad,
+            fork_m: fork,
+            mode: mode as u8,
+            fault_reset: false,
+            source_kind: self.trigger.0,
+            source_received_ns: self.trigger.1,
+        };
+        self.trigger = (shared::msg::source_kind::TICK, 0);
+        (msg, st)
+    }
+
+    /// The running law's limiter (the laws that have one).
+    fn limiter(&mut self) -> Option<&mut crate::control::Limiter> {
+        match &mut self.active {
+            Active::Config(c) => Some(c.limiter_mut()),
+            Active::Turn(t) => Some(t.limiter_mut()),
+            Active::Avoid(a) => Some(a.limiter_mut()),
+            Active::Path(t) => Some(t.limiter_mut()),
+            Active::Idle | Active::Fork(_) => None,
+        }
+    }
+
+    /// The running law's step at `pose`.
+    fn law(
+        &mut self,
+        pose: Pose2,
+        steer: Option<f64>,
+        dt: f64,
+        st: &mut TickStatus,
+    ) -> (Command, CommandMode) {
+        let p = &self.params;
+        let fork_now = self.vehicle.map(|v| v.fork_m);
+        match &mut self.active {
+            Active::Idle => (Command::ZERO, CommandMode::Idle),
+            Active::Fork(h) => {
                 let err = fork_now.map_or(f64::INFINITY, |f| (f - *h).abs());
                 st.reached = err <= self.fork_tolerance_m;
                 st.distance_m = err;
                 (Command::ZERO, CommandMode::Auto)
             }
-            (Active::Turn(t), Some(pose)) => {
+            Active::Turn(t) => {
                 let r = self.sweep_m;
                 let inside = |x: f64, y: f64, rad: f64| (x - pose.x).hypot(y - pose.y) - rad < r;
                 let blocked = self.obstacles.iter().any(|o| inside(o.x_m, o.y_m, o.r_m))
@@ -302,13 +490,13 @@ impl ActionCore {
                     (o.command, CommandMode::Auto)
                 }
             }
-            (Active::Config(c), Some(pose)) => {
+            Active::Config(c) => {
                 let o = c.step(p, pose, steer, dt);
                 st.reached = o.reached;
                 st.distance_m = o.position_error_m;
                 (o.command, CommandMode::Auto)
             }
-            (Active::Path(t), Some(pose)) => {
+            Active::Path(t) => {
                 let o = t.step(p, pose, steer, dt);
                 st.reached = o.done;
                 st.next_via = o.next_via as u32;
@@ -323,8 +511,7 @@ impl ActionCore {
                 );
                 (o.command, CommandMode::Auto)
             }
-            (Active::Avoid(a), Some(pose)) if !st.stale_scan => {
-                source = source.max(self.scan_stamp_ns);
+            Active::Avoid(a) => {
                 let o = a.step(p, pose, steer, &self.obstacles, dt);
                 st.reached = o.reached;
                 st.blocked = o.blocked;
@@ -340,34 +527,7 @@ impl ActionCore {
                 );
                 (o.command, CommandMode::Auto)
             }
-            // Stale pose, or blind while avoiding: stop, and let the law start
-            // from standstill when data flows again.
-            (active, _) => {
-                match active {
-                    Active::Config(c) => c.limiter_mut().reset(Command::ZERO),
-                    Active::Turn(t) => t.limiter_mut().reset(Command::ZERO),
-                    Active::Avoid(a) => a.limiter_mut().reset(Command::ZERO),
-                    _ => {}
-                }
-                (Command::ZERO, CommandMode::Auto)
-            }
-        };
-        self.seq += 1;
-        let cmd = if cmd.is_finite() { cmd } else { Command::ZERO };
-        let msg = MotorCommand {
-            stamp_ns: now_ns,
-            source_stamp_ns: source,
-            seq: self.seq,
-            v_mps: cmd.v_mps,
-            steer_rad: cmd.steer_rad,
-            fork_m: self.fork_m.unwrap_or(0.0),
-            mode: mode as u8,
-            fault_reset: false,
-            source_kind: self.trigger.0,
-            source_received_ns: self.trigger.1,
-        };
-        self.trigger = (shared::msg::source_kind::TICK, 0);
-        (msg, st)
+        }
     }
 
     /// The next step is computed on the arrival of this input, received at
@@ -412,12 +572,47 @@ pub fn goal_of(c: &shared::msg::ActionCommand) -> anyhow::Result<ActionGoal> {
     })
 }
 
-/// The speed limit and fork set-point an action command asks for.
+/// The speed limit, fork set-point and docking flag an action command asks for.
 pub fn limits_of(c: &shared::msg::ActionCommand) -> ActionLimits {
     ActionLimits {
         v_max_mps: (c.v_max_mps > 0.0).then_some(c.v_max_mps),
         fork_m: c.fork_m.is_finite().then_some(c.fork_m),
+        dock: c.flags & shared::msg::action_flags::DOCK != 0,
     }
+}
+
+/// Refuses a command no law can run: a speed limit below the drive's
+/// smallest speed (the laws' clamps need v_min <= v_max), non-finite goals.
+/// A refused command is logged and counted; the truck stops (the running
+/// command's deadline runs out), and a restarted action process refuses it
+/// again instead of crashing on it.
+pub fn check_command(c: &shared::msg::ActionCommand, p: &ControlParams) -> anyhow::Result<()> {
+    let v = c.v_max_mps;
+    anyhow::ensure!(
+        v == 0.0 || (v.is_finite() && v >= p.v_min_mps),
+        "speed limit {v} m/s: must be 0 (the vehicle's) or at least control.v_min_mps = {}",
+        p.v_min_mps
+    );
+    anyhow::ensure!(
+        [c.goal_x_m, c.goal_y_m, c.goal_theta_rad]
+            .iter()
+            .all(|g| g.is_finite()),
+        "goal is not finite"
+    );
+    anyhow::ensure!(!c.fork_m.is_infinite(), "fork height is infinite");
+    Ok(())
+}
+
+/// When the command `c` must have been refreshed by: its own deadline, and
+/// never later than `deadline_ns` after its stamp nor after now.
+pub fn command_deadline(c: &shared::msg::ActionCommand, deadline_ns: u64, now_ns: u64) -> u64 {
+    let own = if c.deadline_ns == 0 {
+        u64::MAX
+    } else {
+        c.deadline_ns
+    };
+    own.min(c.stamp_ns.saturating_add(deadline_ns))
+        .min(now_ns.saturating_add(deadline_ns))
 }
 
 /// The action process: commands from sequencer/action_command, status on
@@ -472,6 +667,8 @@ fn run_loop(
     let mut error: Option<anyhow::Error> = None;
     let (mut running, mut status_seq) = (shared::msg::ActionCommand::default(), 0u64);
     let mut last_step = 0u64;
+    let deadline_ns = cfg.safety.command_deadline_ms.saturating_mul(1_000_000);
+    let (mut refused_seq, mut refused) = (0u64, 0u64);
     let now_ns_since = |t: u64| shared::clock::now_ns().saturating_sub(t);
     let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
         let pose_event = id.has_event_from(&on_pose);
@@ -492,19 +689,35 @@ fn run_loop(
         let mut step = || -> anyhow::Result<()> {
             if fixed.is_none()
                 && let Some(c) = command_sub.latest()?
-                && c.seq != running.seq
             {
-                match goal_of(&c) {
-                    Ok(goal) => {
-                        tracing::info!(
-                            "action command {}: {:?}",
-                            c.seq,
-                            ActionMode::from_u8(c.mode)
-                        );
-                        core.command_with(&goal, limits_of(&c))?;
+                let now = shared::clock::now_ns();
+                if c.seq == running.seq && c.seq != 0 {
+                    // A refresh: the same command, a later deadline.
+                    if c.stamp_ns >= running.stamp_ns {
                         running = c;
+                        core.set_command_deadline(Some(command_deadline(&c, deadline_ns, now)));
                     }
-                    Err(e) => tracing::warn!("action command {} refused: {e:#}", c.seq),
+                } else if c.seq != refused_seq {
+                    match check_command(&c, core.params()).and_then(|()| goal_of(&c)) {
+                        Ok(goal) => {
+                            tracing::info!(
+                                "action command {}: {:?}",
+                                c.seq,
+                                ActionMode::from_u8(c.mode)
+                            );
+                            core.command_with(&goal, limits_of(&c))?;
+                            core.set_command_deadline(Some(command_deadline(&c, deadline_ns, now)));
+                            running = c;
+                        }
+                        Err(e) => {
+                            refused_seq = c.seq;
+                            refused += 1;
+                            tracing::warn!(
+                                "action command {} refused ({refused} so far): {e:#}",
+                                c.seq
+                            );
+                        }
+                    }
                 }
             }
             // Order: odometry, then the fix, then the scan (placed with the
@@ -547,6 +760,8 @@ fn run_loop(
                 blocked: st.blocked,
                 stale_pose: st.stale_pose,
                 stale_scan: st.stale_scan,
+                stale_inputs: st.stale_inputs,
+                protective: st.protective as u8,
                 next_via: st.next_via.min(u32::from(u16::MAX)) as u16,
                 v_value: st.v_value,
                 distance_m: st.distance_m,
@@ -575,6 +790,9 @@ fn run_loop(
 mod tests {
     use super::*;
     use crate::control::testutil::vehicle_config;
+    use shared::msg::{SCAN_STEPS, scan_flags};
+
+    const MS: u64 = 1_000_000;
 
     fn pose(stamp_ns: u64, x: f64, y: f64, th: f64) -> Pose {
         Pose {
@@ -590,8 +808,187 @@ mod tests {
         }
     }
 
+    /// A scan with nothing in range (every ray returns the URG's 0).
+    fn clear_scan(stamp_ns: u64) -> Scan {
+        let mut s = Scan::zeroed();
+        s.stamp_ns = stamp_ns;
+        s.flags = scan_flags::VALID;
+        s.count = SCAN_STEPS as u16;
+        s.angle_min_rad = -2.0;
+        s.angle_step_rad = (4.0 / (SCAN_STEPS - 1) as f64) as f32;
+        s
+    }
+
+    fn vehicle(stamp_ns: u64, speed: f64) -> VehicleState {
+        VehicleState {
+            stamp_ns,
+            speed_mps: speed,
+            ready: true,
+            ..Default::default()
+        }
+    }
+
+    /// The inputs a live mesh gives the core: pose, scan, vehicle state and
+    /// the sequencer's refresh, each of which a test can stop.
+    struct Feed {
+        core: ActionCore,
+        t: u64,
+        x: f64,
+        v: f64,
+        stop_pose: bool,
+        stop_scan: bool,
+        stop_vehicle: bool,
+        stop_command: bool,
+    }
+
+    impl Feed {
+        fn new(goal: ActionGoal) -> Self {
+            let cfg = vehicle_config();
+            let mut core = ActionCore::new(&cfg).unwrap();
+            let t = 1_000 * MS;
+            // Seen from behind first: the way back is known free.
+            core.on_vehicle(vehicle(t, 0.0));
+            core.on_pose(pose(t, 5.0, 3.0, std::f64::consts::PI));
+            core.on_scan(&clear_scan(t));
+            core.on_pose(pose(t, 5.0, 3.0, 0.0));
+            core.on_scan(&clear_scan(t));
+            core.command(&goal).unwrap();
+            core.set_command_deadline(Some(t + 500 * MS));
+            Self {
+                core,
+                t,
+                x: 5.0,
+                v: 0.0,
+                stop_pose: false,
+                stop_scan: false,
+                stop_vehicle: false,
+                stop_command: false,
+            }
+        }
+
+        /// 50 ms: the inputs that still flow, then a step; the truck follows
+        /// the command's speed at once (the test is about the command).
+        fn step(&mut self) -> (MotorCommand, TickStatus) {
+            self.t += 50 * MS;
+            self.x += self.v * 0.05;
+            if !self.stop_vehicle {
+                self.core.on_vehicle(vehicle(self.t, self.v));
+            }
+            if !self.stop_pose {
+                self.core.on_pose(pose(self.t, self.x, 3.0, 0.0));
+            }
+            if !self.stop_scan && (self.t / (50 * MS)) % 2 == 0 {
+                self.core.on_scan(&clear_scan(self.t));
+            }
+            if !self.stop_command {
+                self.core.set_command_deadline(Some(self.t + 500 * MS));
+            }
+            let (m, st) = self.core.tick(self.t);
+            self.v = m.v_mps;
+            (m, st)
+        }
+    }
+
+    fn goals() -> Vec<(&'static str, ActionGoal)> {
+        vec![
+            (
+                "configuration",
+                ActionGoal::Configuration {
+                    goal: Pose2::new(15.0, 3.0, 0.0),
+                    direction: None,
+                },
+            ),
+            (
+                "path",
+                ActionGoal::Path {
+                    points: vec![(5.0, 3.0), (20.0, 3.0)],
+                    direction: Direction::Forward,
+                },
+            ),
+            (
+                "reversed path",
+                ActionGoal::Path {
+                    points: vec![(5.0, 3.0), (1.5, 3.0)],
+                    direction: Direction::Backward,
+                },
+            ),
+            (
+                "avoidance",
+                ActionGoal::Avoid {
+                    goal: Pose2::new(15.0, 3.0, 0.0),
+                },
+            ),
+        ]
+    }
+
+    /// Holes 1-3 of the protective-stop issue, in the core: before, a stale
+    /// scan stopped collision avoidance only, a command was run for ever and
+    /// odometry integrated a stale speed; now every moving mode ramps to
+    /// standstill at the stop deceleration on any stale input, says which,
+    /// and goes on once the input is fresh again.
     #[test]
-    fn no_command_no_pose_or_stale_pose_give_zero() {
+    fn every_moving_mode_ramps_to_a_stop_on_every_stale_input() {
+        let cfg = vehicle_config();
+        let decel = cfg.safety.stop_decel_mps2;
+        for (name, goal) in goals() {
+            for input in [
+                stale_input::POSE,
+                stale_input::SCAN,
+                stale_input::VEHICLE,
+                stale_input::COMMAND,
+            ] {
+                let what = format!("{name}, stale {}", stale_input::names(input));
+                let mut f = Feed::new(goal.clone());
+                for _ in 0..60 {
+                    f.step();
+                }
+                assert!(f.v.abs() > 0.2, "{what}: not moving ({})", f.v);
+                match input {
+                    stale_input::POSE => f.stop_pose = true,
+                    stale_input::SCAN => f.stop_scan = true,
+                    stale_input::VEHICLE => f.stop_vehicle = true,
+                    _ => f.stop_command = true,
+                }
+                let (mut stopped, mut flagged) = (None, false);
+                let mut prev = f.v;
+                for k in 0..80 {
+                    let (m, st) = f.step();
+                    if st.stale_inputs & input != 0 {
+                        flagged = true;
+                        assert!(
+                            m.v_mps.abs() <= prev.abs() + 1e-9,
+                            "{what}: speed rose while stale at step {k}"
+                        );
+                        assert_eq!(st.protective, ProtectiveStop::Stale, "{what}");
+                        assert!(
+                            (prev - m.v_mps).abs() <= decel * 0.05 + 1e-9,
+                            "{what}: harder than the stop deceleration"
+                        );
+                    }
+                    if m.v_mps == 0.0 && stopped.is_none() {
+                        stopped = Some(k);
+                    }
+                    prev = m.v_mps;
+                }
+                assert!(flagged, "{what}: never reported");
+                let k = stopped.unwrap_or_else(|| panic!("{what}: never stopped"));
+                // Deadline (<= 700 ms = 14 steps) plus the ramp (0.8 m/s: 27 steps).
+                assert!(k <= 14 + 28, "{what}: stopped only after {k} steps");
+                // Fresh again: it goes on.
+                f.stop_pose = false;
+                f.stop_scan = false;
+                f.stop_vehicle = false;
+                f.stop_command = false;
+                for _ in 0..40 {
+                    f.step();
+                }
+                assert!(f.v.abs() > 0.1, "{what}: did not go on ({})", f.v);
+            }
+        }
+    }
+
+    #[test]
+    fn no_command_or_no_pose_gives_zero() {
         let cfg = vehicle_config();
         let mut core = ActionCore::new(&cfg).unwrap();
         let (m, _) = core.tick(1_000_000_000);
@@ -603,69 +1000,68 @@ mod tests {
         .unwrap();
         let (m, st) = core.tick(1_000_000_000);
         assert!(st.stale_pose && m.v_mps == 0.0);
-        let t0 = 2_000_000_000;
-        core.on_pose(pose(t0, 0.0, 0.0, 0.0));
-        let mut moving = false;
-        for k in 1..5 {
-            let (m, st) = core.tick(t0 + k * 50_000_000);
-            assert!(!st.stale_pose);
-            assert_eq!(m.source_stamp_ns, t0);
-            moving |= m.v_mps > 0.0;
-        }
-        assert!(moving);
-        // Past the deadline without a new fix: zero at once.
-        let late = t0 + (cfg.control.pose_deadline_ms + 1) * 1_000_000;
-        let (m, st) = core.tick(late);
-        assert!(st.stale_pose && m.v_mps == 0.0, "{m:?}");
-        // An invalid fix does not refresh it.
-        let mut bad = pose(late, 0.0, 0.0, 0.0);
+        // An invalid fix does not refresh the pose.
+        let mut bad = pose(1_100 * MS, 0.0, 0.0, 0.0);
         bad.valid = false;
         core.on_pose(bad);
-        assert_eq!(core.tick(late + 1).0.v_mps, 0.0);
+        let (m, st) = core.tick(1_100 * MS);
+        assert!(st.stale_pose && m.v_mps == 0.0);
     }
 
+    /// Hole 3: odometry integrated the last reported speed however old it was.
     #[test]
-    fn avoidance_without_a_scan_stops() {
-        let cfg = vehicle_config();
-        let mut core = ActionCore::new(&cfg).unwrap();
-        core.command(&ActionGoal::Avoid {
-            goal: Pose2::new(5.0, 0.0, 0.0),
-        })
-        .unwrap();
-        let t0 = 1_000_000_000;
-        core.on_pose(pose(t0, 0.0, 0.0, 0.0));
-        let (m, st) = core.tick(t0 + 10_000_000);
-        assert!(st.stale_scan && m.v_mps == 0.0);
-        let mut scan = Scan::zeroed();
-        scan.stamp_ns = t0;
-        scan.flags = shared::msg::scan_flags::VALID;
-        core.on_scan(&scan);
-        let mut moved = false;
-        for k in 1..6 {
-            let (m, st) = core.tick(t0 + k * 50_000_000);
-            assert!(!st.stale_scan);
-            moved |= m.v_mps > 0.0;
-        }
-        assert!(moved);
-    }
-
-    #[test]
-    fn odometry_propagates_between_fixes() {
+    fn odometry_propagates_between_fixes_only_on_a_fresh_speed() {
         let cfg = vehicle_config();
         let mut core = ActionCore::new(&cfg).unwrap();
         let t0 = 1_000_000_000;
         core.on_pose(pose(t0, 1.0, 2.0, 0.0));
-        let v = VehicleState {
-            stamp_ns: t0,
-            speed_mps: 0.5,
-            ..Default::default()
-        };
-        core.on_vehicle(v);
-        core.tick(t0 + 200_000_000);
+        core.on_vehicle(vehicle(t0, 0.5));
+        core.tick(t0 + 100 * MS);
         let p = core.estimator.pose().unwrap();
         assert!(
-            (p.x - 1.1).abs() < 1e-9 && (p.y - 2.0).abs() < 1e-9,
+            (p.x - 1.05).abs() < 1e-9 && (p.y - 2.0).abs() < 1e-9,
             "{p:?}"
         );
+        // 300 ms later with no new vehicle state: the speed is stale.
+        core.tick(t0 + 400 * MS);
+        let q = core.estimator.pose().unwrap();
+        assert!(
+            q.x - p.x < 0.5 * 0.1 + 1e-9,
+            "integrated {} m on a stale speed",
+            q.x - p.x
+        );
+    }
+
+    /// The poison pill of hole 9: a speed limit below v_min used to panic a
+    /// law's clamp, and history 1 handed it to every restarted process.
+    #[test]
+    fn a_command_no_law_can_run_is_refused_not_run() {
+        let cfg = vehicle_config();
+        let p = ControlParams::from_config(&cfg).unwrap();
+        let mut c = shared::msg::ActionCommand {
+            mode: shared::msg::ActionMode::Turn as u8,
+            v_max_mps: p.v_min_mps / 2.0,
+            ..Default::default()
+        };
+        assert!(check_command(&c, &p).is_err());
+        c.v_max_mps = f64::NAN;
+        assert!(check_command(&c, &p).is_err());
+        c.v_max_mps = 0.4;
+        c.goal_x_m = f64::INFINITY;
+        assert!(check_command(&c, &p).is_err());
+        c.goal_x_m = 1.0;
+        assert!(check_command(&c, &p).is_ok());
+    }
+
+    #[test]
+    fn a_refresh_cannot_push_the_deadline_past_its_own_stamp() {
+        let c = shared::msg::ActionCommand {
+            stamp_ns: 1_000 * MS,
+            deadline_ns: u64::MAX,
+            ..Default::default()
+        };
+        assert_eq!(command_deadline(&c, 500 * MS, 1_000 * MS), 1_500 * MS);
+        let old = shared::msg::ActionCommand { stamp_ns: 0, ..c };
+        assert_eq!(command_deadline(&old, 500 * MS, 1_000 * MS), 500 * MS);
     }
 }

@@ -1,7 +1,9 @@
 //! The action process on a live iceoryx2 mesh (its own domain): this test
 //! plays the NAV200 driver and the PLC bridge around the vehicle model, in
-//! real time. A commanded configuration goal is reached; when poses stop
-//! arriving, the commands go to zero within the pose deadline.
+//! real time, and a laser that sees nothing in range. A commanded
+//! configuration goal is reached; when poses stop arriving, the commands
+//! ramp to zero from the pose deadline on, at the protective stop's
+//! deceleration.
 
 mod common;
 
@@ -9,7 +11,7 @@ use action::control::Pose2;
 use action::process::{ActionGoal, run_until};
 use shared::ipc::{Domain, Mesh, remove_domain_files};
 use shared::model::{ModelParams, PlantState, Setpoints, Vehicle};
-use shared::msg::{Pose, VehicleState};
+use shared::msg::{Pose, SCAN_STEPS, Scan, VehicleState, scan_flags};
 use shared::topics;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -41,6 +43,7 @@ fn a_goal_is_reached_on_the_mesh_and_a_stale_pose_stops_the_vehicle() {
     let mesh = Mesh::open("plant", &domain).expect("mesh");
     let poses = mesh.publisher(topics::POSE).expect("pose publisher");
     let vehicle_pub = mesh.publisher(topics::VEHICLE).expect("vehicle publisher");
+    let scans = mesh.publisher(topics::SCAN).expect("scan publisher");
     let commands = mesh
         .subscriber(topics::MOTOR_COMMAND)
         .expect("command subscriber");
@@ -55,6 +58,7 @@ fn a_goal_is_reached_on_the_mesh_and_a_stale_pose_stops_the_vehicle() {
     let mut stopped_after: Option<Duration> = None;
     let mut pushed_at: Option<Instant> = None;
     let mut moving_before_cut = false;
+    let mut v_at_cut = 0.0f64;
     let mut reached_error = None;
     let mut step = 0u64;
     let mut next = Instant::now();
@@ -79,6 +83,16 @@ fn a_goal_is_reached_on_the_mesh_and_a_stale_pose_stops_the_vehicle() {
                     ..Default::default()
                 })
                 .expect("publish vehicle");
+        }
+        if step.is_multiple_of(10) {
+            // Nothing in range: every ray returns the URG's 0.
+            let mut scan = Scan::zeroed();
+            scan.stamp_ns = now;
+            scan.flags = scan_flags::VALID;
+            scan.count = SCAN_STEPS as u16;
+            scan.angle_min_rad = -2.0;
+            scan.angle_step_rad = 4.0 / (SCAN_STEPS - 1) as f32;
+            scans.publish(scan).expect("publish scan");
         }
         if publish_poses && step.is_multiple_of(10) {
             poses
@@ -108,10 +122,13 @@ fn a_goal_is_reached_on_the_mesh_and_a_stale_pose_stops_the_vehicle() {
             // Driving back to the goal; cut the poses after one second.
             if publish_poses && t.elapsed() > Duration::from_secs(1) {
                 moving_before_cut = sp.v_mps.abs() > 0.01;
+                v_at_cut = sp.v_mps;
                 publish_poses = false;
             }
             if !publish_poses {
                 let cut = *stale_since.get_or_insert_with(Instant::now);
+                // It may speed up until the deadline; the ramp starts there.
+                v_at_cut = v_at_cut.max(sp.v_mps.abs());
                 if sp.v_mps == 0.0 && stopped_after.is_none() {
                     stopped_after = Some(cut.elapsed());
                 }
@@ -142,7 +159,7 @@ fn a_goal_is_reached_on_the_mesh_and_a_stale_pose_stops_the_vehicle() {
     }
     stop.store(true, Ordering::Relaxed);
     let result = action.join().expect("action thread");
-    drop((poses, vehicle_pub, commands, mesh));
+    drop((poses, vehicle_pub, scans, commands, mesh));
     remove_domain_files(&prefix);
     result.expect("action loop");
     assert!(last_cmd_stamp > 0, "no motor command arrived");
@@ -162,7 +179,8 @@ fn a_goal_is_reached_on_the_mesh_and_a_stale_pose_stops_the_vehicle() {
     );
     let stopped = stopped_after.expect("the vehicle was not stopped when the poses stopped");
     let deadline = Duration::from_millis(cfg.control.pose_deadline_ms)
-        + Duration::from_secs_f64(2.0 / cfg.control.rate_hz);
+        + Duration::from_secs_f64(2.0 / cfg.control.rate_hz)
+        + Duration::from_secs_f64(v_at_cut.abs() / cfg.safety.stop_decel_mps2);
     assert!(
         stopped <= deadline + Duration::from_millis(100),
         "zero command after {stopped:?}"

@@ -7,11 +7,13 @@
 mod control;
 mod mesh;
 mod mission;
+mod safety;
 mod vehicle;
 
 pub use control::ControlConfig;
 pub use mesh::*;
 pub use mission::*;
+pub use safety::SafetyConfig;
 pub use vehicle::*;
 
 use serde::de::DeserializeOwned;

@@ -16,6 +16,9 @@ pub struct VehicleConfig {
     pub plc: PlcConfig,
     pub bridge: BridgeConfig,
     pub control: ControlConfig,
+    /// The protective stop: deadlines, the laser field, the rear protection.
+    #[serde(default)]
+    pub safety: super::SafetyConfig,
     pub serial: SerialPorts,
     pub sensors: Sensors,
     pub sim: SimConfig,
@@ -344,6 +347,7 @@ impl VehicleConfig {
             return Err(src.invalid("id", "must be non-empty ASCII letters, digits or _"));
         }
         self.control.validate(src)?;
+        self.safety.validate(src, self.limits.accel_max_mps2)?;
         self.mission.validate(src)?;
         Ok(())
     }

@@ -206,6 +206,10 @@ impl PathTracker {
         (m.rho * m.rho + m.alpha * m.alpha + m.phi * m.phi).sqrt()
     }
 
+    pub fn limiter_mut(&mut self) -> &mut Limiter {
+        &mut self.limiter
+    }
+
     /// One control step; `measured_steer` as for configuration control.
     pub fn step(
         &mut self,
