@@ -4,6 +4,7 @@
 
 pub mod checkpoint;
 pub mod clock;
+pub mod commander;
 pub mod config;
 pub mod geometry;
 pub mod ipc;

@@ -460,6 +460,9 @@ pub mod stale_input {
     pub const SCAN: u8 = 1 << 1;
     pub const VEHICLE: u8 = 1 << 2;
     pub const COMMAND: u8 = 1 << 3;
+    /// action/status itself (the sequencer's view: the action process is
+    /// down or hung).
+    pub const ACTION: u8 = 1 << 4;
 
     /// "pose, scan" for the bits set.
     pub fn names(bits: u8) -> String {
@@ -468,6 +471,7 @@ pub mod stale_input {
             (SCAN, "scan"),
             (VEHICLE, "vehicle"),
             (COMMAND, "command"),
+            (ACTION, "action status"),
         ];
         names
             .iter()
@@ -544,7 +548,10 @@ pub struct ActionCommand {
     pub v_max_mps: f64,
     /// Fork set-point during the action (NaN: hold the fork where it is).
     pub fork_m: f64,
-    /// CLOCK_MONOTONIC after which the action is abandoned (0: none).
+    /// CLOCK_MONOTONIC after which the action process brings the truck to a
+    /// protective stop unless a refresh (the same seq, a later stamp and
+    /// deadline) has come; the sequencer refreshes its command every
+    /// safety.command_refresh_ms. 0: stamp_ns + safety.command_deadline_ms.
     pub deadline_ns: u64,
 }
 

@@ -1,8 +1,10 @@
 //! The action process on the live mesh: simulator, drivers, PLC bridge and
-//! action as real processes; the test plays the sequencer.
+//! action as real processes; the test plays the sequencer (its command,
+//! refreshed as the sequencer does, by [`Commander`]).
 
 use harness::{TestMesh, wait_until};
 use shared::clock::now_ns;
+use shared::commander::Commander;
 use shared::geometry::wrap;
 use shared::msg::{ActionCommand, ActionMode};
 use shared::topics;
@@ -39,14 +41,14 @@ fn a_configuration_goal_is_reached_on_the_live_mesh() {
     let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
     let poses = obs.subscriber(topics::POSE).unwrap();
     let status = obs.subscriber(topics::ACTION_STATUS).unwrap();
-    let commands = obs.publisher(topics::ACTION_COMMAND).unwrap();
+    let commands = Commander::with_defaults(&t.domain).unwrap();
     wait_until(Duration::from_secs(30), || {
         poses.latest().unwrap().filter(|p| p.valid)
     })
     .unwrap_or_else(|| panic!("no pose\n{}", t.logs()));
     // The warehouse's home is (3, 3, 0): a goal ahead, offset and turned.
     let (gx, gy, gth) = (6.0, 3.6, 0.15);
-    commands.publish(configuration(1, gx, gy, gth)).unwrap();
+    commands.send(configuration(1, gx, gy, gth));
     let started = Instant::now();
     let done = wait_until(Duration::from_secs(90), || {
         status
@@ -86,16 +88,17 @@ fn a_stale_pose_stops_the_vehicle() {
     let obs = t.observer();
     let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
     let poses = obs.subscriber(topics::POSE).unwrap();
-    let commands = obs.publisher(topics::ACTION_COMMAND).unwrap();
+    let commands = Commander::with_defaults(&t.domain).unwrap();
     wait_until(Duration::from_secs(30), || {
         poses.latest().unwrap().filter(|p| p.valid)
     })
     .unwrap_or_else(|| panic!("no pose\n{}", t.logs()));
-    commands.publish(configuration(1, 14.0, 3.0, 0.0)).unwrap();
+    commands.send(configuration(1, 14.0, 3.0, 0.0));
     wait_until(Duration::from_secs(30), || {
         truth.latest().unwrap().filter(|s| s.v_mps > 0.2)
     })
     .unwrap_or_else(|| panic!("never moved\n{}", t.logs()));
+    let v0 = truth.latest().unwrap().map_or(0.8, |s| s.v_mps);
     t.kill("nav200");
     let killed = Instant::now();
     let zero = wait_until(Duration::from_secs(3), || {
@@ -112,11 +115,19 @@ fn a_stale_pose_stops_the_vehicle() {
     .expect("the vehicle did not stop");
     let stop_ms = killed.elapsed().as_secs_f64() * 1000.0;
     eprintln!(
-        "NAV200 killed: zero set-point after {zero_ms:.0} ms (pose deadline 300 ms), at rest after {stop_ms:.0} ms"
+        "NAV200 killed at {v0:.2} m/s: zero set-point after {zero_ms:.0} ms (pose deadline 300 ms, then the protective stop's ramp), at rest after {stop_ms:.0} ms"
     );
     assert!(zero.collisions == 0);
     // The deadline (300 ms) runs from the last fix, up to 100 ms before the
-    // kill; the action checks it every step (50 ms) and the bridge writes at
-    // once; 100 ms of slack for a loaded machine.
-    assert!(zero_ms < 300.0 + 50.0 + 100.0, "zero after {zero_ms} ms");
+    // kill; the action checks it every step (50 ms) and ramps down at the
+    // stop deceleration (it may still speed up until the deadline); 150 ms
+    // of slack for a loaded machine.
+    let cfg =
+        shared::config::VehicleConfig::load(&harness::repo_root().join("config/vehicle.toml"))
+            .unwrap();
+    let ramp_ms = (v0 + 0.3 * cfg.limits.accel_max_mps2) / cfg.safety.stop_decel_mps2 * 1000.0;
+    assert!(
+        zero_ms < 300.0 + 50.0 + ramp_ms + 150.0,
+        "zero after {zero_ms} ms"
+    );
 }

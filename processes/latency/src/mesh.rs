@@ -191,7 +191,7 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
     wait(Duration::from_secs(60), "the mesh to be ready", || {
         ready(&sup)
     })?;
-    let end_to_end = end_to_end(&obs, &vehicle, &commands, &truth, e2e_seconds)?;
+    let end_to_end = end_to_end(&m.domain, &vehicle, &commands, &truth, e2e_seconds)?;
     eprintln!(
         "latency: mesh: end to end: {} pose-triggered chains",
         end_to_end.chains
@@ -259,7 +259,8 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
     }
     // Command loss: the action process drives to a goal 4 m away (ahead and
     // behind in turn) and is SIGKILLed while it commands motion.
-    let action_commands = obs.publisher(topics::ACTION_COMMAND)?;
+    // The sequencer's part: the command, refreshed (the action stops without).
+    let action_commands = shared::commander::Commander::with_defaults(&m.domain)?;
     let (mut loss, mut since_last) = (Latency::new(), Latency::new());
     for i in 0..kills {
         let status = wait(Duration::from_secs(60), "the mesh to be ready", || {
@@ -269,7 +270,7 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
             Ok(truth.latest()?)
         })?;
         let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
-        action_commands.publish(shared::msg::ActionCommand {
+        action_commands.send(shared::msg::ActionCommand {
             stamp_ns: now_ns(),
             seq: 100 + u64::from(i) * 2,
             mode: shared::msg::ActionMode::Configuration as u8,
@@ -278,7 +279,7 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
             goal_theta_rad: here.theta_rad,
             v_max_mps: 0.8,
             ..Default::default()
-        })?;
+        });
         // The action's own moving commands, polled often enough that none is
         // overwritten unseen.
         let mut last_command = 0;
@@ -324,11 +325,11 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
         );
         // The restarted action resumes the goal (the command topic keeps its
         // newest sample); stop it before the next round.
-        action_commands.publish(shared::msg::ActionCommand {
+        action_commands.send(shared::msg::ActionCommand {
             stamp_ns: now_ns(),
             seq: 101 + u64::from(i) * 2,
             ..Default::default()
-        })?;
+        });
         wait(Duration::from_secs(20), "the vehicle at rest", || {
             Ok(truth.latest()?.filter(|s| s.v_mps.abs() < 1e-3))
         })?;
@@ -352,7 +353,7 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
 /// Drive to a goal 11 m ahead and match every pose-triggered motor command
 /// with the bridge's write of it.
 fn end_to_end(
-    obs: &Mesh,
+    domain: &shared::ipc::Domain,
     vehicle: &Sub<shared::msg::VehicleState>,
     commands: &Sub<shared::msg::MotorCommand>,
     truth: &Sub<shared::msg::SimTruth>,
@@ -360,7 +361,7 @@ fn end_to_end(
 ) -> Result<EndToEnd> {
     use shared::msg::{ActionCommand, ActionMode, source_kind};
     use std::collections::HashMap;
-    let action = obs.publisher(topics::ACTION_COMMAND)?;
+    let action = shared::commander::Commander::with_defaults(domain)?;
     let start = wait(Duration::from_secs(20), "the true pose", || {
         Ok(truth.latest()?)
     })?;
@@ -374,7 +375,7 @@ fn end_to_end(
         v_max_mps: 0.8,
         ..Default::default()
     };
-    action.publish(goal)?;
+    action.send(goal);
     // seq -> (pose read, action received, command published) of pose-triggered commands.
     let mut pending: HashMap<u64, (u64, u64, u64)> = HashMap::new();
     let (mut total, mut driver, mut act, mut bridge) = (
@@ -406,11 +407,11 @@ fn end_to_end(
         pending.retain(|_, (read, ..)| now_ns().saturating_sub(*read) < 1_000_000_000);
         std::thread::sleep(Duration::from_micros(200));
     }
-    action.publish(ActionCommand {
+    action.send(ActionCommand {
         stamp_ns: now_ns(),
         seq: 2,
         ..Default::default()
-    })?;
+    });
     let cfg = shared::config::VehicleConfig::load_default()?;
     // The bridge's set-point write: one fc 16 request.
     let write_bytes = shared::protocol::plc::write_holdings_request(&Default::default()).len();

@@ -2,11 +2,15 @@
 //! reflexive/motor_command, writes set-points and a changing heartbeat to the
 //! PLC over Modbus RTU every cycle (50-100 Hz), reads its input registers and
 //! publishes resource/vehicle. What it writes is decided by [`guard`]: zero on a
-//! stale command, clamped to the limits, non-finite values refused.
+//! stale command, clamped to the limits, non-finite values refused; and by
+//! [`arming`]: read before the first write, never reset a safety latch on its
+//! own, zero after a re-arm until a newer command.
 
+pub mod arming;
 pub mod guard;
 
 use anyhow::{Result, bail};
+use arming::Arming;
 use guard::Guard;
 use shared::clock::now_ns;
 use shared::config::VehicleConfig;
@@ -51,11 +55,8 @@ struct Bridge {
     commands: guard::Selector,
     seq: u64,
     link_errors: u32,
-    /// Cycles left during which the bridge asks for a fault reset by itself.
-    auto_reset: u32,
-    /// A bumper or e-stop was seen: only an explicit reset (operator, sequencer)
-    /// may clear it, never the bridge on its own.
-    safety_event: bool,
+    /// Fault resets and the hold after a re-arm.
+    arming: Arming,
     /// Recent (traction ticks, stamp) pairs: speed is taken over this window.
     history: std::collections::VecDeque<(i32, u64)>,
     fork_m: f64,
@@ -63,6 +64,8 @@ struct Bridge {
     safe_stop: bool,
     /// The last command written: (seq, stamp, source stamp, written).
     written: Option<(u64, u64, u64, u64)>,
+    /// The PLC's status word at the previous read.
+    last_status: Option<u16>,
 }
 
 impl Bridge {
@@ -74,13 +77,12 @@ impl Bridge {
             commands: guard::Selector::default(),
             seq: 0,
             link_errors: 0,
-            // The PLC starts tripped: a starting (or restarted) bridge re-arms it.
-            auto_reset: 3,
-            safety_event: false,
+            arming: Arming::default(),
             history: std::collections::VecDeque::new(),
             fork_m: 0.0,
             safe_stop: false,
             written: None,
+            last_status: None,
         }
     }
 
@@ -96,6 +98,9 @@ impl Bridge {
         let mut collector = FrameCollector::for_responses();
         let mut failures = 0u32;
         let mut next_cycle = Instant::now();
+        // Read before the first write: a latch set while no bridge ran must
+        // be known before anything is written.
+        self.arming = Arming::default();
         while mesh.running() {
             // A new command is written at once (latency); the cycle writes the
             // heartbeat and reads the inputs whether or not commands come.
@@ -106,31 +111,40 @@ impl Bridge {
             }
             let cycle_due = Instant::now() >= next_cycle;
             if cycle_due || new_command {
-                let d = self.decide(supervisor)?;
+                let (d, write) = self.decide(supervisor)?;
                 let holding = self.holding(&d);
-                let result = self
-                    .write(line, &mut collector, &holding)
-                    .and_then(|written_ns| {
-                        // The first write of a command is its latency; the cycle
-                        // writes it again with the next heartbeat.
-                        if d.live
-                            && let Some(c) = self.commands.select(now_ns(), self.guard.deadline_ns)
-                            && self.written.is_none_or(|w| w.0 != c.seq)
-                        {
-                            self.written = Some((c.seq, c.stamp_ns, c.source_stamp_ns, written_ns));
-                        }
-                        if cycle_due {
-                            self.read(line, &mut collector).map(Some)
-                        } else {
-                            Ok(None)
-                        }
-                    });
+                let wrote = if write {
+                    self.write(line, &mut collector, &holding).map(Some)
+                } else {
+                    Ok(None)
+                };
+                let result = wrote.and_then(|written| {
+                    let Some(written_ns) = written else {
+                        return self.read(line, &mut collector).map(Some);
+                    };
+                    // The first write of a command is its latency; the cycle
+                    // writes it again with the next heartbeat.
+                    if d.live
+                        && let Some(c) = self.commands.select(now_ns(), self.guard.deadline_ns)
+                        && self.written.is_none_or(|w| w.0 != c.seq)
+                    {
+                        self.written = Some((c.seq, c.stamp_ns, c.source_stamp_ns, written_ns));
+                    }
+                    if cycle_due {
+                        self.read(line, &mut collector).map(Some)
+                    } else {
+                        Ok(None)
+                    }
+                });
                 match result {
                     Ok(inputs) => {
                         failures = 0;
                         if let Some((inputs, stamp_ns)) = inputs {
                             self.observe(&inputs);
-                            vehicle.publish(self.state(&inputs, stamp_ns, &d))?;
+                            let state = self.state(&inputs, stamp_ns, &d);
+                            self.arming
+                                .observe(inputs.status, state.speed_mps, stamp_ns);
+                            vehicle.publish(state)?;
                         }
                     }
                     Err(e) => {
@@ -156,8 +170,9 @@ impl Bridge {
         Ok(())
     }
 
-    /// This cycle's set-points: the guard's decision, or zero in a safe stop.
-    fn decide(&mut self, supervisor: &Sub<SupervisorStatus>) -> Result<guard::Decision> {
+    /// This cycle's set-points: the guard's decision, held to zero by the
+    /// arming rules or a safe stop; and whether to write at all.
+    fn decide(&mut self, supervisor: &Sub<SupervisorStatus>) -> Result<(guard::Decision, bool)> {
         if let Some(s) = supervisor.latest()? {
             if s.safe_stop && !self.safe_stop {
                 tracing::error!("safe stop: {}; holding zero motion", s.reason());
@@ -171,24 +186,43 @@ impl Bridge {
             &self.cfg.limits,
             self.fork_m,
         );
+        let command_stamp = self
+            .commands
+            .select(now, self.guard.deadline_ns)
+            .filter(|_| d.live)
+            .map(|c| c.stamp_ns);
+        let arm = self.arming.decide(d.fault_reset, command_stamp);
         if self.safe_stop {
             // Restarts are exhausted: no motion, the fork held where it is.
-            return Ok(guard::Decision {
-                fork_m: self.fork_m,
-                ..Default::default()
-            });
+            return Ok((
+                guard::Decision {
+                    fork_m: self.fork_m,
+                    ..Default::default()
+                },
+                arm.write,
+            ));
         }
-        Ok(d)
+        let d = if arm.hold_zero {
+            guard::Decision {
+                v_mps: 0.0,
+                steer_rad: 0.0,
+                fork_m: if d.live { d.fork_m } else { self.fork_m },
+                fault_reset: arm.fault_reset,
+                live: false,
+            }
+        } else {
+            guard::Decision {
+                fault_reset: false,
+                ..d
+            }
+        };
+        Ok((d, arm.write))
     }
 
     fn holding(&mut self, d: &guard::Decision) -> Holding {
         let mut ctl = control::DRIVE_ENABLE | control::LIFT_ENABLE;
-        if d.fault_reset || self.auto_reset > 0 {
+        if d.fault_reset {
             ctl |= control::FAULT_RESET;
-            self.auto_reset = self.auto_reset.saturating_sub(1);
-            if d.fault_reset {
-                self.safety_event = false;
-            }
         }
         self.heartbeat = self.heartbeat.wrapping_add(1);
         Holding {
@@ -224,21 +258,22 @@ impl Bridge {
         Ok((plc::parse_read_inputs_response(&frame)?, stamp))
     }
 
-    /// Re-arm a watchdog trip by itself, but never clear a bumper or e-stop.
+    /// Log what changed in the PLC's safety state (the arming rules act on it).
     fn observe(&mut self, i: &Inputs) {
-        if i.status & (status::BUMPER_FRONT | status::BUMPER_REAR | status::ESTOP) != 0 {
-            if !self.safety_event {
-                tracing::warn!(
-                    "PLC reports bumper/e-stop (status {:#06x}); waiting for a reset",
-                    i.status
-                );
-            }
-            self.safety_event = true;
+        let latched = status::ESTOP_LATCHED | status::BUMPER_LATCHED;
+        let before = self.last_status;
+        if i.status & latched != 0 && before.is_none_or(|b| b & latched == 0) {
+            tracing::warn!(
+                "PLC holds a bumper/e-stop latch (status {:#06x}); waiting for the operator's reset",
+                i.status
+            );
         }
-        if i.status & status::WATCHDOG_TRIPPED != 0 && !self.safety_event && self.auto_reset == 0 {
-            tracing::warn!("PLC watchdog tripped; re-arming");
-            self.auto_reset = 2;
+        let trip = status::WATCHDOG_TRIPPED;
+        if i.status & trip != 0 && i.status & latched == 0 && before.is_some_and(|b| b & trip == 0)
+        {
+            tracing::warn!("PLC watchdog tripped; re-arming at standstill");
         }
+        self.last_status = Some(i.status);
         self.fork_m = plc::m_from_mm(i.fork_mm);
     }
 
@@ -277,6 +312,8 @@ impl Bridge {
             command_source_stamp_ns: self.written.map_or(0, |w| w.2),
             command_written_ns: self.written.map_or(0, |w| w.3),
             loaded: i.status & status::LOAD != 0,
+            safety_latched: i.status & (status::ESTOP_LATCHED | status::BUMPER_LATCHED) != 0,
+            rearm_hold: self.arming.rearm_hold(),
         }
     }
 }

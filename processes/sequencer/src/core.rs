@@ -24,7 +24,8 @@ use shared::config::MissionParams;
 use shared::geometry::{Pose2, wrap};
 use shared::msg::{
     ActionCommand, ActionMode, ActionStatus, MAX_VIA_POINTS, NOT_A_NODE, OperatorCommand, Pallet,
-    Plan, PlanStatus, PlanStep, SeqState, SequencerState, StepKind, VehicleState, direction,
+    Plan, PlanStatus, PlanStep, SeqState, SequencerState, StepKind, VehicleState, action_flags,
+    direction,
 };
 use std::collections::VecDeque;
 
@@ -40,6 +41,10 @@ pub struct Inputs<'a> {
     pub operator: Option<&'a OperatorCommand>,
     /// The supervisor's safe stop, with its reason.
     pub safe_stop: Option<&'a str>,
+    /// Inputs past their deadlines ([`shared::msg::stale_input`] bits): the
+    /// process's own view of resource/pose, resource/vehicle and
+    /// action/status, and what the action process reports stale.
+    pub stale: u8,
 }
 
 /// Why the sequencer holds in Fault.
@@ -49,6 +54,9 @@ enum FaultCause {
     Safety,
     /// The PLC's watchdog: the bridge re-arms it.
     Trip,
+    /// An input past its deadline: held until every input is fresh again,
+    /// no operator needed.
+    Stale,
 }
 
 /// The vehicle's shape as the sequencer needs it.
@@ -555,6 +563,10 @@ impl Sequencer {
                         (step.goal_x_m, step.goal_y_m, step.goal_theta_rad);
                     c.direction = step.direction;
                     c.v_max_mps = v;
+                    if kind == StepKind::Place {
+                        // The rack or floor station the load goes into.
+                        c.flags |= action_flags::DOCK;
+                    }
                 });
                 let next = if kind == StepKind::Retreat {
                     SeqState::Retreating
@@ -583,6 +595,8 @@ impl Sequencer {
             c.direction = direction::FORWARD;
             c.v_max_mps = v;
             c.fork_m = fork;
+            // The pallet the camera measured is ahead: mute its bay.
+            c.flags |= action_flags::DOCK;
         });
         self.go(SeqState::Engaging, why);
     }
@@ -606,7 +620,7 @@ impl Sequencer {
         // ready and not tripped" is such a latch, even after the contact
         // itself (a few milliseconds) has passed between two reads.
         let latched = self.seen_ready && v.is_some_and(|v| !v.ready && !v.watchdog_tripped);
-        let safety = v.is_some_and(|v| v.estop || v.bumpers != 0) || latched;
+        let safety = v.is_some_and(|v| v.estop || v.bumpers != 0 || v.safety_latched) || latched;
         if v.is_some_and(|v| v.ready) {
             self.seen_ready = true;
         }
@@ -622,7 +636,9 @@ impl Sequencer {
             self.reset_pressed = false;
             self.enter_hold(now, SeqState::Fault, format!("{what}: held until reset"));
             self.fault = Some(FaultCause::Safety);
-        } else if tripped && self.fault.is_none() && (was_active || self.state == SeqState::Paused)
+        } else if tripped
+            && matches!(self.fault, None | Some(FaultCause::Stale))
+            && (was_active || self.state == SeqState::Paused || self.fault.is_some())
         {
             self.enter_hold(
                 now,
@@ -630,6 +646,17 @@ impl Sequencer {
                 "PLC tripped: held until it is armed".into(),
             );
             self.fault = Some(FaultCause::Trip);
+        } else if inp.stale != 0
+            && self.fault.is_none()
+            && (was_active || self.state == SeqState::Paused)
+        {
+            let what = shared::msg::stale_input::names(inp.stale);
+            self.enter_hold(
+                now,
+                SeqState::Fault,
+                format!("stale input ({what}): held until fresh"),
+            );
+            self.fault = Some(FaultCause::Stale);
         }
         let pause = self.paused_by_operator || inp.safe_stop.is_some();
         if self.fault.is_none() && pause && self.state != SeqState::Paused {
@@ -658,6 +685,14 @@ impl Sequencer {
                     self.enter_hold(now, SeqState::Paused, "armed, and still paused".into());
                 } else {
                     self.release(now, "the PLC is armed again".into());
+                }
+            }
+            (SeqState::Fault, Some(FaultCause::Stale)) if inp.stale == 0 => {
+                self.fault = None;
+                if pause {
+                    self.enter_hold(now, SeqState::Paused, "fresh, and still paused".into());
+                } else {
+                    self.release(now, "inputs fresh again".into());
                 }
             }
             (SeqState::Paused, _) if !pause => {
@@ -1185,6 +1220,7 @@ mod tests {
         vehicle: VehicleState,
         pallet: Option<Pallet>,
         operator: Option<OperatorCommand>,
+        stale: u8,
     }
 
     impl Run {
@@ -1197,6 +1233,7 @@ mod tests {
                 vehicle: armed(),
                 pallet: None,
                 operator: None,
+                stale: 0,
             }
         }
 
@@ -1212,6 +1249,7 @@ mod tests {
                 pallet: self.pallet.as_ref(),
                 operator: self.operator.as_ref(),
                 safe_stop: None,
+                stale: self.stale,
             });
             if let Some(c) = out.command {
                 self.cmd = c;
@@ -1377,6 +1415,7 @@ mod tests {
         assert!((r.cmd.goal_y_m - goal.y).abs() < 1e-6);
         assert!((r.cmd.fork_m - 0.045).abs() < 1e-9);
         assert!(r.cmd.v_max_mps > 0.0 && r.cmd.v_max_mps < 0.8);
+        assert!(r.cmd.flags & action_flags::DOCK != 0, "the bay is muted");
         r.answer(|s| s.reached = true);
         assert_eq!(r.sq.state(), SeqState::ForkUp);
         assert!((r.cmd.fork_m - 0.145).abs() < 1e-9);
@@ -1387,6 +1426,10 @@ mod tests {
         r.answer(|s| s.reached = true);
         assert_eq!(r.sq.state(), SeqState::Retreating);
         assert_eq!(r.cmd.direction, direction::BACKWARD);
+        assert!(
+            r.cmd.flags & action_flags::DOCK == 0,
+            "reversing: nothing muted"
+        );
         assert_eq!(r.cmd.goal_x_m, 12.0);
         r.answer(|s| s.reached = true);
         assert_eq!(r.sq.state(), SeqState::Measuring);
@@ -1457,6 +1500,78 @@ mod tests {
             ..Default::default()
         });
         r.tick(None);
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::PathTracking, "{}", r.sq.reason);
+    }
+
+    /// The protective stop's sequencer half: before, a stale resource was
+    /// not the sequencer's business (it drove on its last view); now any
+    /// stale input holds the step in Fault, standing, until every input is
+    /// fresh again, and the step goes on by itself.
+    #[test]
+    fn a_stale_input_holds_in_fault_until_fresh_and_the_step_goes_on() {
+        use shared::msg::stale_input;
+        let mut r = Run::new(plan(1, 1, &[straight()]));
+        r.tick(None);
+        r.tick(None);
+        r.answer(|s| s.next_via = 2);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        for bits in [
+            stale_input::POSE,
+            stale_input::VEHICLE | stale_input::SCAN,
+            stale_input::ACTION,
+        ] {
+            r.stale = bits;
+            r.tick(None);
+            assert_eq!(r.sq.state(), SeqState::Fault);
+            assert!(r.sq.reason.contains("stale input"), "{}", r.sq.reason);
+            assert_ne!(r.mode(), ActionMode::Path, "stands");
+            for _ in 0..5 {
+                r.tick(None);
+            }
+            assert_eq!(r.sq.state(), SeqState::Fault);
+            r.stale = 0;
+            r.tick(None);
+            assert_eq!(r.sq.state(), SeqState::PathTracking, "{}", r.sq.reason);
+            assert_eq!(r.mode(), ActionMode::Path);
+        }
+        // A stale input while idle is nobody's fault.
+        let mut idle = Run::new(plan(1, 1, &[]));
+        idle.stale = stale_input::POSE;
+        idle.tick(None);
+        assert_ne!(idle.sq.state(), SeqState::Fault);
+    }
+
+    /// Hole 4, the sequencer's half: an e-stop pressed and released while
+    /// the bridge was down shows, once the bridge is back, only as the PLC's
+    /// latch bit under a watchdog trip. Before, that was taken for a trip
+    /// (resumed when re-armed, with no reset); now it is a safety fault.
+    #[test]
+    fn a_latch_under_a_trip_needs_the_operators_reset() {
+        let mut r = Run::new(plan(1, 1, &[straight()]));
+        r.tick(None);
+        r.tick(None);
+        r.answer(|s| s.next_via = 2);
+        r.vehicle.watchdog_tripped = true;
+        r.vehicle.ready = false;
+        r.vehicle.safety_latched = true;
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::Fault);
+        assert!(r.sq.reason.contains("until reset"), "{}", r.sq.reason);
+        // The bridge does not re-arm a latch; even armed, no reset: held.
+        r.vehicle.watchdog_tripped = false;
+        for _ in 0..5 {
+            r.tick(None);
+        }
+        assert_eq!(r.sq.state(), SeqState::Fault);
+        r.operator = Some(OperatorCommand {
+            seq: 9,
+            reset: true,
+            ..Default::default()
+        });
+        r.tick(None);
+        r.vehicle.safety_latched = false;
+        r.vehicle.ready = true;
         r.tick(None);
         assert_eq!(r.sq.state(), SeqState::PathTracking, "{}", r.sq.reason);
     }

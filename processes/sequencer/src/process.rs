@@ -4,19 +4,74 @@
 //! [`Sequencer`], publishes the action command it decides on
 //! sequencer/action_command, and sequencer/state on every transition and
 //! five times a second.
+//!
+//! The running command is refreshed every safety.command_refresh_ms (same
+//! seq, a new stamp and deadline): the action process stops the truck when
+//! the refreshes stop, so a hung sequencer cannot leave it driving. The
+//! ages of resource/pose, resource/vehicle and action/status are checked
+//! here: one past its deadline is a stale input, which the sequencer holds
+//! in Fault until every input is fresh again.
 
 use crate::core::{Geometry, Inputs, Resume, Sequencer};
 use anyhow::Result;
 use shared::checkpoint::Checkpoint;
+use shared::clock::age_ns;
 use shared::config::VehicleConfig;
 use shared::geometry::Pose2;
 use shared::ipc::{Domain, Mesh};
+use shared::msg::{ActionStatus, stale_input};
 use shared::topics;
 use std::time::Duration;
 
 const PERIOD: Duration = Duration::from_millis(50);
 const STATE_EVERY_NS: u64 = 200_000_000;
-const REPEAT_NS: u64 = 1_000_000_000;
+
+/// The deadlines of the inputs the sequencer watches itself (ns).
+#[derive(Debug, Clone, Copy)]
+pub struct Deadlines {
+    pub pose_ns: u64,
+    pub vehicle_ns: u64,
+    pub status_ns: u64,
+}
+
+impl Deadlines {
+    pub fn from_config(cfg: &VehicleConfig) -> Self {
+        let ns = |ms: u64| ms.saturating_mul(1_000_000);
+        Self {
+            pose_ns: ns(cfg.control.pose_deadline_ms),
+            vehicle_ns: ns(cfg.safety.vehicle_deadline_ms),
+            status_ns: ns(cfg.safety.status_deadline_ms),
+        }
+    }
+
+    /// [`stale_input`] bits at `now_ns` from the stamps of the newest valid
+    /// pose, vehicle state and action status, and what the action reports.
+    pub fn stale(
+        &self,
+        now_ns: u64,
+        pose_ns: Option<u64>,
+        vehicle_ns: Option<u64>,
+        status: Option<&ActionStatus>,
+    ) -> u8 {
+        let old = |t: Option<u64>, d: u64| t.is_none_or(|t| age_ns(t, now_ns) > d);
+        let mut bits = 0;
+        if old(pose_ns, self.pose_ns) {
+            bits |= stale_input::POSE;
+        }
+        if old(vehicle_ns, self.vehicle_ns) {
+            bits |= stale_input::VEHICLE;
+        }
+        match status {
+            Some(s) if age_ns(s.stamp_ns, now_ns) <= self.status_ns => {
+                // The action's own view, but for its command: the sequencer
+                // is the one who refreshes that.
+                bits |= s.stale_inputs & !stale_input::COMMAND;
+            }
+            _ => bits |= stale_input::ACTION,
+        }
+        bits
+    }
+}
 
 pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let mesh = Mesh::open("sequencer", domain)?;
@@ -58,6 +113,10 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         (None, None, None, None, None, None);
     let (mut seq, mut last_state_ns) = (0u64, 0u64);
     let mut last_command: Option<(shared::msg::ActionCommand, u64)> = None;
+    let deadlines = Deadlines::from_config(cfg);
+    let refresh_ns = cfg.safety.command_refresh_ms.saturating_mul(1_000_000);
+    let command_deadline_ns = cfg.safety.command_deadline_ms.saturating_mul(1_000_000);
+    let mut pose_stamp: Option<u64> = None;
     while mesh.sleep(PERIOD) {
         plan = plans.latest()?.or(plan);
         action = status.latest()?.or(action);
@@ -65,10 +124,11 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         pallet = pallets.latest()?.or(pallet);
         op = operator.latest()?.or(op);
         sup = supervisor.latest()?.or(sup);
-        let pose = poses
-            .latest()?
-            .filter(|p| p.valid)
-            .map(|p| Pose2::new(p.x_m, p.y_m, p.theta_rad));
+        let fix = poses.latest()?.filter(|p| p.valid);
+        if let Some(p) = fix {
+            pose_stamp = Some(p.stamp_ns);
+        }
+        let pose = fix.map(|p| Pose2::new(p.x_m, p.y_m, p.theta_rad));
         let safe_stop = sup
             .as_ref()
             .filter(|s: &&shared::msg::SupervisorStatus| s.safe_stop)
@@ -83,18 +143,29 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
             pallet: pallet.as_ref(),
             operator: op.as_ref(),
             safe_stop: safe_stop.as_deref(),
+            stale: deadlines.stale(
+                now,
+                pose_stamp,
+                veh.as_ref().map(|v| v.stamp_ns),
+                action.as_ref(),
+            ),
         });
-        // The running command again every second, unchanged (same seq), so
-        // that an action process that (re)starts after it gets it.
+        // The running command again every refresh period, the same seq with a
+        // new stamp and deadline: the action process goes on while they come
+        // (and one that restarts gets it at once).
         match out.command {
-            Some(c) => {
+            Some(mut c) => {
+                c.stamp_ns = now;
+                c.deadline_ns = now.saturating_add(command_deadline_ns);
                 commands.publish(c)?;
                 last_command = Some((c, now));
             }
             None => {
                 if let Some((c, at)) = last_command.as_mut()
-                    && now.saturating_sub(*at) >= REPEAT_NS
+                    && now.saturating_sub(*at) >= refresh_ns
                 {
+                    c.stamp_ns = now;
+                    c.deadline_ns = now.saturating_add(command_deadline_ns);
                     commands.publish(*c)?;
                     *at = now;
                 }

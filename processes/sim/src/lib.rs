@@ -153,8 +153,15 @@ impl Sim {
         if plc_due {
             let bumpers = (s.contact.front || s.bumper_pulse, s.contact.rear);
             s.bumper_pulse = false;
-            let (estop, holding, load) = (s.estop, s.regs.holding(), s.pallets.load());
-            s.plc_out = s.plc.cycle(t, &holding, bumpers, estop, fork, load);
+            let inputs = plc::PlcInputs {
+                bumpers,
+                estop: s.estop,
+                fork_m: fork,
+                load: s.pallets.load(),
+                speed_mps: s.vehicle.state.v_mps,
+            };
+            let holding = s.regs.holding();
+            s.plc_out = s.plc.cycle(t, &holding, &inputs);
             s.vehicle.motors_enabled = s.plc_out.motors_enabled;
         }
         let before = s.vehicle.state;
