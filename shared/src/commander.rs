@@ -12,15 +12,21 @@ use crate::topics;
 use std::sync::mpsc;
 use std::time::Duration;
 
+enum Msg {
+    Command(ActionCommand),
+    /// Stop refreshing (a hung sequencer), or start again.
+    Silence(bool),
+}
+
 pub struct Commander {
-    tx: Option<mpsc::Sender<ActionCommand>>,
+    tx: Option<mpsc::Sender<Msg>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl Commander {
     /// Refresh every `period`, each copy valid for `deadline`.
     pub fn start(domain: &Domain, period: Duration, deadline: Duration) -> Result<Self, IpcError> {
-        let (tx, rx) = mpsc::channel::<ActionCommand>();
+        let (tx, rx) = mpsc::channel::<Msg>();
         let (ready_tx, ready_rx) = mpsc::channel();
         let domain = domain.clone();
         let thread = std::thread::spawn(move || {
@@ -37,13 +43,15 @@ impl Commander {
                 }
             };
             let mut current: Option<ActionCommand> = None;
+            let mut silent = false;
             loop {
                 match rx.recv_timeout(period) {
-                    Ok(c) => current = Some(c),
+                    Ok(Msg::Command(c)) => current = Some(c),
+                    Ok(Msg::Silence(s)) => silent = s,
                     Err(mpsc::RecvTimeoutError::Timeout) => {}
                     Err(mpsc::RecvTimeoutError::Disconnected) => return,
                 }
-                if let Some(c) = current.as_mut() {
+                if let Some(c) = current.as_mut().filter(|_| !silent) {
                     c.stamp_ns = now_ns();
                     c.deadline_ns = c.stamp_ns + deadline.as_nanos() as u64;
                     if let Err(e) = publisher.publish(*c) {
@@ -75,7 +83,14 @@ impl Commander {
     /// Publish `c` now, and keep it fresh until the next one.
     pub fn send(&self, c: ActionCommand) {
         if let Some(tx) = &self.tx {
-            let _ = tx.send(c);
+            let _ = tx.send(Msg::Command(c));
+        }
+    }
+
+    /// Stop refreshing (as a hung sequencer would), or go on again.
+    pub fn silence(&self, silent: bool) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.send(Msg::Silence(silent));
         }
     }
 }

@@ -228,6 +228,8 @@ pub struct SimTruth {
     pub pallet_engaged: bool,
     /// Tines that struck a pallet outside its pockets (counted in `collisions` too).
     pub pallet_strikes: u32,
+    /// Distance along the way driven since the start (signed: reversing counts back).
+    pub odometer_m: f64,
 }
 
 /// Camera image size of sim/frame (the paper's webcam: 640 x 480 grey).
@@ -1005,6 +1007,41 @@ impl Default for SequencerState {
             reason: [0; 96],
         }
     }
+}
+
+/// sim/control: what a test or a chaos run does to the simulated world
+/// while it runs (the simulator alone reads it; a vehicle has no such topic).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("forkmesh::SimControl")]
+#[repr(C)]
+pub struct SimControl {
+    pub stamp_ns: u64,
+    /// A new seq is a new action.
+    pub seq: u64,
+    /// [`sim_control`] kind.
+    pub kind: u8,
+    /// The device of a link cut ([`sim_control::PLC`] ...).
+    pub device: u8,
+    /// How long a cut or a disk lasts (0: a disk stays).
+    pub duration_ms: u32,
+    /// A disk that appears (x, y, r).
+    pub x_m: f64,
+    pub y_m: f64,
+    pub r_m: f64,
+}
+
+/// Values of [`SimControl::kind`] and [`SimControl::device`].
+pub mod sim_control {
+    pub const ESTOP_PRESS: u8 = 1;
+    pub const ESTOP_RELEASE: u8 = 2;
+    /// The device's line is cut: nothing it is sent arrives, nothing comes back.
+    pub const CUT: u8 = 3;
+    /// A disk appears in the world (seen by the laser, hit by the body).
+    pub const DISK: u8 = 4;
+
+    pub const NAV200: u8 = 0;
+    pub const LRF: u8 = 1;
+    pub const PLC: u8 = 2;
 }
 
 /// sequencer/operator: the operator's buttons (`forkmesh reset|pause|resume`).

@@ -43,6 +43,7 @@ pub const ACTION_STATUS: Topic<ActionStatus> = Topic::new("forkmesh/action/statu
 pub const PALLET: Topic<Pallet> = Topic::new("forkmesh/resource/pallet");
 pub const SIM_TRUTH: Topic<SimTruth> = Topic::new("forkmesh/sim/truth");
 pub const SIM_FRAME: Topic<Frame> = Topic::new("forkmesh/sim/frame");
+pub const SIM_CONTROL: Topic<SimControl> = Topic::with_buffer("forkmesh/sim/control", 16);
 pub const TASK_REQUEST: Topic<TaskRequest> = Topic::new("forkmesh/deliberative/task");
 pub const PLAN: Topic<Plan> = Topic::new("forkmesh/deliberative/plan");
 pub const SEQUENCER_STATE: Topic<SequencerState> =

@@ -10,6 +10,7 @@ pub mod iox;
 pub mod mesh;
 pub mod payload;
 pub mod peer;
+pub mod protective;
 pub mod report;
 pub mod sock;
 mod stop;

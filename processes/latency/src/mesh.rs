@@ -74,6 +74,8 @@ pub struct MeshReport {
     pub last_command_to_zero_setpoints: Figures,
     pub command_deadline_ms: u64,
     pub commanding_process: String,
+    /// One input stale at a time -> standstill.
+    pub protective: Vec<crate::protective::ProtectiveCase>,
 }
 
 /// A supervisor (`forkmesh up --sim`) we started: stopped on drop.
@@ -335,6 +337,7 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
         })?;
     }
     drop(action_commands);
+    let protective = crate::protective::measure(&m.domain, kills)?;
     drop(sup);
     drop((pose, scan, vehicle, truth, commands));
     drop(obs);
@@ -347,6 +350,7 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
         last_command_to_zero_setpoints: Figures::of(&since_last),
         command_deadline_ms: deadline_ms,
         commanding_process: "the action process, driving to a configuration goal".into(),
+        protective,
     })
 }
 
@@ -509,6 +513,7 @@ impl MeshReport {
                 ms(f.max_ns)
             );
         }
+        s.push_str(&crate::protective::table(&self.protective));
         s
     }
 }

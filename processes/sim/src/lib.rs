@@ -55,6 +55,13 @@ pub struct SimState {
     /// back at once): held here until the PLC's next cycle has seen it.
     pub bumper_pulse: bool,
     pub events: Events,
+    /// sim/control: the e-stop pressed by a test, and the link cuts (the sim
+    /// time each ends, per device: NAV200, LRF, PLC).
+    pub control_estop: bool,
+    pub cut_until_s: [f64; 3],
+    /// Disks placed by sim/control that go again: (world id, sim time).
+    pub control_disks: Vec<(usize, f64)>,
+    pub control_disks_made: usize,
 }
 
 /// Read-only context of the device threads.
@@ -102,6 +109,10 @@ impl Sim {
                 pallets,
                 pallet_strikes: 0,
                 bumper_pulse: false,
+                control_estop: false,
+                cut_until_s: [0.0; 3],
+                control_disks: Vec::new(),
+                control_disks_made: 0,
                 events: Events::default(),
             }),
             world: World::new(map),
@@ -148,6 +159,17 @@ impl Sim {
         let changes = s.events.step(t, &at, &outline);
         for c in changes {
             self.apply(&mut s, c);
+        }
+        if !s.control_disks.is_empty() {
+            let world = &self.world;
+            s.control_disks.retain(|&(id, end)| {
+                let keep = t < end;
+                if !keep {
+                    world.remove(id);
+                    tracing::info!("control: disk {id} gone");
+                }
+                keep
+            });
         }
         let fork = s.vehicle.state.fork_m;
         if plc_due {
@@ -229,9 +251,57 @@ impl Sim {
             What::Obstacle(disk, _) => self.world.add_disk(c.id, disk),
             What::Walls(segments, _) => self.world.add_segments(c.id, &segments),
             What::Gone(_) => self.world.remove(c.id),
-            What::EstopPressed(_) | What::EstopReleased => s.estop = s.events.estop(),
+            What::EstopPressed(_) | What::EstopReleased => {
+                s.estop = s.events.estop() || s.control_estop
+            }
             What::Held => {}
         }
+    }
+
+    /// A sim/control action at sim time `t`.
+    pub fn control(&self, c: &shared::msg::SimControl, t: f64) {
+        use shared::msg::sim_control as k;
+        let mut s = self.lock();
+        let secs = f64::from(c.duration_ms) / 1000.0;
+        match c.kind {
+            k::ESTOP_PRESS | k::ESTOP_RELEASE => {
+                s.control_estop = c.kind == k::ESTOP_PRESS;
+                s.estop = s.events.estop() || s.control_estop;
+                tracing::info!(
+                    "control: e-stop {}",
+                    if s.control_estop {
+                        "pressed"
+                    } else {
+                        "released"
+                    }
+                );
+            }
+            k::CUT if usize::from(c.device) < 3 => {
+                s.cut_until_s[usize::from(c.device)] = t + secs;
+                tracing::info!("control: link {} cut for {secs} s", c.device);
+            }
+            k::DISK if [c.x_m, c.y_m, c.r_m].iter().all(|v| v.is_finite()) && c.r_m > 0.0 => {
+                // Ids above the mission's events.
+                s.control_disks_made += 1;
+                let id = 1_000_000 + s.control_disks_made;
+                self.world.add_disk(id, (c.x_m, c.y_m, c.r_m));
+                if c.duration_ms > 0 {
+                    s.control_disks.push((id, t + secs));
+                }
+                tracing::info!("control: disk ({}, {}, {})", c.x_m, c.y_m, c.r_m);
+            }
+            other => tracing::warn!("control: unknown action {other} refused"),
+        }
+    }
+
+    /// The device's line is cut (sim/control) at sim time `t`.
+    pub fn cut(&self, device: shared::config::Device, t: f64) -> bool {
+        let i = match device {
+            shared::config::Device::Nav200 => 0,
+            shared::config::Device::Lrf => 1,
+            shared::config::Device::Plc => 2,
+        };
+        t < self.lock().cut_until_s[i]
     }
 
     /// What a pallet step did, into the counters and the log.
@@ -262,6 +332,7 @@ impl Sim {
             v_mps: v.v_mps,
             steer_rad: v.steer_rad,
             fork_m: v.fork_m,
+            odometer_m: v.odometer_m,
             plc_setpoint_v_mps: s.plc_out.setpoints.v_mps,
             plc_setpoint_steer_rad: s.plc_out.setpoints.steer_rad,
             plc_status: s.plc_out.status,
@@ -318,6 +389,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let mesh = Mesh::open("sim", domain)?;
     let truth_pub = mesh.publisher(topics::SIM_TRUTH)?;
 
+    let control = mesh.subscriber(topics::SIM_CONTROL)?;
     let mut threads = devices::spawn_all(&sim).context("start the device emulators")?;
     threads.extend(camera::spawn(&sim, domain)?);
 
@@ -348,8 +420,13 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
             truth_pub.publish(sim.truth(seq))?;
         }
         ticks += 1;
-        if ticks.is_multiple_of(16) && !mesh.running() {
-            break;
+        if ticks.is_multiple_of(16) {
+            if !mesh.running() {
+                break;
+            }
+            for c in control.drain()? {
+                sim.control(&c, t);
+            }
         }
         let wake = sim.start + Duration::from_secs_f64(t + dt);
         if let Some(d) = wake.checked_duration_since(Instant::now()) {

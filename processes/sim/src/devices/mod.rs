@@ -40,7 +40,15 @@ impl Line {
             .map(|f| f.kind)
     }
 
+    /// The line is cut (sim/control): nothing crosses it either way.
+    pub fn cut(&self, sim: &Sim) -> bool {
+        sim.cut(self.device, sim.elapsed_s())
+    }
+
     pub fn send(&mut self, sim: &Sim, mut bytes: Vec<u8>) {
+        if self.cut(sim) {
+            return;
+        }
         match sim.cfg.sim.fault(self.device, sim.elapsed_s()) {
             Some(f) if f.kind == FaultKind::Silent => return,
             Some(f)

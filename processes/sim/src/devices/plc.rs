@@ -27,6 +27,10 @@ pub fn serve(sim: Arc<Sim>, mut line: Line) {
         }
         collector.push(bytes);
         while let Some(frame) = collector.next_frame() {
+            if line.cut(&sim) {
+                // A cut line: the request never arrived.
+                continue;
+            }
             let reply = if line.fault(&sim) == Some(FaultKind::Error) {
                 // Modbus exception 04: server device failure.
                 let mut r = vec![frame[0], frame[1] | 0x80, 0x04];
