@@ -69,7 +69,9 @@ pub fn watch(args: WatchArgs) -> Result<()> {
         mesh.subscriber(topics::VEHICLE)?,
         mesh.subscriber(topics::MOTOR_COMMAND)?,
     );
-    let (mut pose, mut scan, mut vehicle, mut command) = (
+    let status_sub = mesh.subscriber(topics::ACTION_STATUS)?;
+    let (mut pose, mut scan, mut vehicle, mut command, mut status) = (
+        Watched::new(),
         Watched::new(),
         Watched::new(),
         Watched::new(),
@@ -80,6 +82,7 @@ pub fn watch(args: WatchArgs) -> Result<()> {
     let g_scan = waitset.attach_notification(scan_sub.listener())?;
     let g_vehicle = waitset.attach_notification(vehicle_sub.listener())?;
     let g_command = waitset.attach_notification(command_sub.listener())?;
+    let g_status = waitset.attach_notification(status_sub.listener())?;
     let g_tick = waitset.attach_interval(Duration::from_secs(1))?;
     let start = Instant::now();
     let mut last_tick = Instant::now();
@@ -93,6 +96,8 @@ pub fn watch(args: WatchArgs) -> Result<()> {
             vehicle.take(&vehicle_sub, |v| v.stamp_ns);
         } else if id.has_event_from(&g_command) {
             command.take(&command_sub, |c| c.stamp_ns);
+        } else if id.has_event_from(&g_status) {
+            status.take(&status_sub, |s| s.stamp_ns);
         } else if id.has_event_from(&g_tick) {
             let secs = last_tick.elapsed().as_secs_f64();
             last_tick = Instant::now();
@@ -131,6 +136,23 @@ pub fn watch(args: WatchArgs) -> Result<()> {
             println!("resource/scan     {}  {s}", scan.line(secs));
             println!("resource/vehicle  {}  {v}", vehicle.line(secs));
             println!("motor_command     {}", command.line(secs));
+            let a = status.last.map_or("-".into(), |s: shared::msg::ActionStatus| {
+                let stop = shared::msg::ProtectiveStop::from_u8(s.protective)
+                    .map_or("?", |p| p.label());
+                format!(
+                    "command {} {:?} reached {} ob {} blocked {} protective: {stop}{}",
+                    s.command_seq,
+                    shared::msg::ActionMode::from_u8(s.mode),
+                    s.reached,
+                    s.ob,
+                    s.blocked,
+                    match s.stale_inputs {
+                        0 => String::new(),
+                        b => format!(" ({})", shared::msg::stale_input::names(b)),
+                    }
+                )
+            });
+            println!("action/status     {}  {a}", status.line(secs));
             println!();
             if args
                 .duration_s

@@ -13,13 +13,19 @@
 //! and the fork ahead of it (a load's tines are the truck's foremost part).
 //!
 //! A point is in the field when, at some pose of the prediction, it comes
-//! within `side_m` of the outline *and* closer than it is now: motion
-//! toward it. A wall the truck runs parallel to, or one it moves away
+//! within `side_m` of the outline *and* at least [`APPROACH_M`] closer than
+//! it is now: motion toward it. A wall the truck runs parallel to, or one it moves away
 //! from, never stops it; a wall it turns into, or anything ahead within
 //! the stopping distance, does. Points inside the muted zone are left out
 //! (the pallet and its rack while docking, [`Mute`]).
 
 use shared::geometry::Pose2;
+
+/// The motion must bring a point this much closer to count as toward it: a
+/// steering set-point a hair off straight turns the body by millimetres over
+/// the stopping distance, which must not make a rack face beside the fork
+/// (a truck backing out of a bay) look like something it drives into.
+pub const APPROACH_M: f64 = 0.02;
 
 /// The vehicle's outline about O_b: the body and the fork ahead of it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -135,7 +141,7 @@ impl FieldParams {
         }
         sweep.poses.iter().any(|p| {
             let d = self.distance(p, x, y) - radius;
-            d < self.side_m && d < d0 - 1e-3
+            d < self.side_m && d < d0 - APPROACH_M
         })
     }
 }

@@ -187,3 +187,32 @@ fn the_rear_swinging_into_something_seen_earlier_stops_a_turn() {
     let v = p.filter(&inputs(4 * MS, pose, cmd(0.3, 1.2), &[]));
     assert_eq!(v.stop, ProtectiveStop::FieldFront, "{v:?}");
 }
+
+/// Seen on the paper mission: backing out of the rack with the fork still in
+/// the bay and the wheel a hair off straight, the rack's face beside the
+/// fork tines came millimetres closer over the sweep and stopped the truck
+/// for good. Approaching by less than APPROACH_M is not toward it.
+#[test]
+fn backing_out_of_a_bay_past_the_rack_face_is_not_a_hit() {
+    let cfg = vehicle_config();
+    let mut p = Protection::new(&cfg);
+    // Facing -y at (14, 9), the fork in the rack whose face is y = 8.2.
+    let pose = Pose2::new(14.0, 9.0, -std::f64::consts::FRAC_PI_2);
+    // Seen from the aisle earlier: free behind, the face occupied.
+    let from = Pose2::new(14.0, 11.8, -std::f64::consts::FRAC_PI_2);
+    p.on_scan(from, &scan(MS, 3600));
+    let mut face = Scan::zeroed();
+    face.stamp_ns = 2 * MS;
+    face.flags = scan_flags::VALID;
+    face.count = 1;
+    for (k, dx) in [-0.58f64, -0.55, 0.55, 0.58].iter().enumerate() {
+        let (dx, dy) = (*dx, 11.8 - 8.2);
+        let mut s = face;
+        s.angle_min_rad = (dx.atan2(dy)) as f32 * -1.0;
+        s.ranges_mm[0] = (dx.hypot(dy) * 1000.0) as u16;
+        s.stamp_ns = 2 * MS + k as u64;
+        p.on_scan(from, &s);
+    }
+    let v = p.filter(&inputs(3 * MS, pose, cmd(-0.4, 0.004), &[]));
+    assert_eq!(v.stop, ProtectiveStop::None, "{v:?}");
+}
