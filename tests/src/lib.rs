@@ -94,8 +94,17 @@ impl TestMesh {
     pub fn command(&self, args: &[&str], log: &str) -> Command {
         let mut cmd = Command::new(forkmesh_exe());
         let log = std::fs::File::create(self.dir.join(format!("{log}.log"))).unwrap();
-        cmd.args(args)
-            .current_dir(repo_root())
+        cmd.args(args);
+        self.environment(&mut cmd)
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().unwrap())
+            .stderr(log);
+        cmd
+    }
+
+    /// This test's working folder and environment (domain, configuration).
+    fn environment<'c>(&self, cmd: &'c mut Command) -> &'c mut Command {
+        cmd.current_dir(repo_root())
             .env("FORKMESH_CONFIG", repo_root().join("config"))
             .env("FORKMESH_PREFIX", &self.domain.prefix)
             .env("FORKMESH_SET", self.set.join(";"))
@@ -103,10 +112,6 @@ impl TestMesh {
                 "RUST_LOG",
                 std::env::var("RUST_LOG").unwrap_or_else(|_| "info".into()),
             )
-            .stdin(Stdio::null())
-            .stdout(log.try_clone().unwrap())
-            .stderr(log);
-        cmd
     }
 
     /// Start `forkmesh run <process>`.
@@ -124,6 +129,15 @@ impl TestMesh {
         let child = self.command(args, label).spawn().expect("spawn forkmesh");
         self.children.push((label.to_string(), child));
         self
+    }
+
+    /// The pid of a started process.
+    pub fn pid(&self, label: &str) -> u32 {
+        self.children
+            .iter()
+            .find(|(l, _)| l == label)
+            .map(|(_, c)| c.id())
+            .unwrap_or_else(|| panic!("no process `{label}`"))
     }
 
     /// Send `signal` to a started process.
@@ -147,7 +161,8 @@ impl TestMesh {
         }
     }
 
-    /// Wait for a started process to exit by itself.
+    /// Wait for a started process to exit by itself. It is looked at at
+    /// least once: `Duration::ZERO` asks whether it has exited.
     pub fn wait_exit(
         &mut self,
         label: &str,
@@ -155,14 +170,16 @@ impl TestMesh {
     ) -> Option<std::process::ExitStatus> {
         let i = self.children.iter().position(|(l, _)| l == label)?;
         let deadline = Instant::now() + timeout;
-        while Instant::now() < deadline {
+        loop {
             if let Ok(Some(s)) = self.children[i].1.try_wait() {
                 self.children.remove(i);
                 return Some(s);
             }
+            if Instant::now() >= deadline {
+                return None;
+            }
             std::thread::sleep(Duration::from_millis(20));
         }
-        None
     }
 
     pub fn log(&self, label: &str) -> String {
@@ -294,5 +311,126 @@ impl TestMesh {
             self.logs()
         );
         v
+    }
+}
+
+/// The state letter of a process in /proc (`R`, `S`, `T` stopped, `Z`, ...);
+/// None once it is gone.
+pub fn proc_state(pid: u32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    stat.rsplit(')').next()?.trim_start().chars().next()
+}
+
+/// Alive and not a zombie (a zombie runs no code).
+pub fn alive(pid: u32) -> bool {
+    proc_state(pid).is_some_and(|s| s != 'Z')
+}
+
+/// An interactive shell on a real pseudo-terminal, with job control, as an
+/// operator's terminal is: `type` what the operator types (`"\x1a"` is
+/// Ctrl-Z, `"\x03"` Ctrl-C, `"fg\n"`). It runs in the test's domain and
+/// environment; `$FORKMESH` is the executable. Everything the terminal shows
+/// goes to `<label>.log`. Dropping it kills every process of its session.
+pub struct Terminal {
+    master: std::fs::File,
+    shell: Child,
+    pub log: PathBuf,
+}
+
+impl TestMesh {
+    pub fn terminal(&self, label: &str) -> Terminal {
+        use std::os::fd::{FromRawFd, OwnedFd};
+        use std::os::unix::process::CommandExt;
+        // SAFETY: plain libc calls on descriptors we own; the pty's names
+        // are read into a buffer of the size given.
+        let (master, slave) = unsafe {
+            let m = libc::posix_openpt(libc::O_RDWR | libc::O_NOCTTY);
+            assert!(m >= 0, "posix_openpt");
+            assert_eq!(libc::grantpt(m), 0);
+            assert_eq!(libc::unlockpt(m), 0);
+            let mut name = [0 as libc::c_char; 128];
+            assert_eq!(libc::ptsname_r(m, name.as_mut_ptr(), name.len()), 0);
+            let s = libc::open(name.as_ptr(), libc::O_RDWR | libc::O_NOCTTY);
+            assert!(s >= 0, "open the pty's slave");
+            (OwnedFd::from_raw_fd(m), OwnedFd::from_raw_fd(s))
+        };
+        let slave = std::fs::File::from(slave);
+        let mut cmd = Command::new("bash");
+        cmd.args(["--norc", "--noprofile", "-i"])
+            .env("FORKMESH", forkmesh_exe())
+            .env("PS1", "$ ")
+            .stdin(slave.try_clone().unwrap())
+            .stdout(slave.try_clone().unwrap())
+            .stderr(slave);
+        self.environment(&mut cmd);
+        // SAFETY: setsid and ioctl are async-signal-safe; between fork and
+        // exec they make the shell a session leader with the pty as its
+        // controlling terminal.
+        unsafe {
+            cmd.pre_exec(|| {
+                if libc::setsid() < 0 || libc::ioctl(0, libc::TIOCSCTTY, 0) < 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        let shell = cmd.spawn().expect("start bash on a pty");
+        let master = std::fs::File::from(master);
+        let log = self.dir.join(format!("{label}.log"));
+        let mut reader = master.try_clone().unwrap();
+        let mut out = std::fs::File::create(&log).unwrap();
+        std::thread::spawn(move || {
+            // Ends with EIO once no process holds the slave side any more.
+            let _ = std::io::copy(&mut reader, &mut out);
+        });
+        Terminal { master, shell, log }
+    }
+}
+
+impl Terminal {
+    /// Type into the terminal.
+    pub fn type_keys(&mut self, keys: &str) {
+        use std::io::Write;
+        self.master.write_all(keys.as_bytes()).unwrap();
+        self.master.flush().unwrap();
+    }
+
+    /// What the terminal has shown so far.
+    pub fn screen(&self) -> String {
+        String::from_utf8_lossy(&std::fs::read(&self.log).unwrap_or_default()).into_owned()
+    }
+
+    /// The pids of every process of the shell's session.
+    pub fn session(&self) -> Vec<u32> {
+        let sid = self.shell.id() as i64;
+        let Ok(dir) = std::fs::read_dir("/proc") else {
+            return Vec::new();
+        };
+        dir.flatten()
+            .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+            .filter(|&pid| {
+                std::fs::read_to_string(format!("/proc/{pid}/stat"))
+                    .ok()
+                    .and_then(|s| {
+                        let rest = s.rsplit(')').next()?.to_string();
+                        // state ppid pgrp session ...
+                        rest.split_whitespace().nth(3)?.parse::<i64>().ok()
+                    })
+                    == Some(sid)
+            })
+            .collect()
+    }
+}
+
+impl Drop for Terminal {
+    fn drop(&mut self) {
+        for pid in self.session() {
+            // SAFETY: kill(2) on the processes of our own shell's session.
+            unsafe {
+                libc::kill(pid as i32, libc::SIGKILL);
+            }
+        }
+        let _ = self.shell.kill();
+        let _ = self.shell.wait();
     }
 }
