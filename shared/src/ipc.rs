@@ -6,6 +6,7 @@
 
 use crate::config::{ConfigError, config_dir};
 use crate::topics::{Topic, qos};
+use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -92,6 +93,113 @@ pub fn heartbeat_service(name: &str) -> String {
     format!("forkmesh/heartbeat/{name}")
 }
 
+/// Signals: only SIGINT and SIGTERM end a process of the mesh.
+///
+/// iceoryx2 0.10 installs a handler for every catchable signal the first
+/// time it is asked about one (`Node::wait`, a WaitSet's wait); the handler
+/// keeps the last signal caught, nothing more, and has no SA_RESTART. So
+/// `Node::wait` returns `Interrupt` when *any* of them breaks its sleep (the
+/// SIGCONT after a Ctrl-Z or a SIGSTOP, a SIGURG, ...), and
+/// `TerminationRequest` only when it is asked while the last signal is
+/// SIGINT or SIGTERM, and asking clears it. Taking every `Interrupt` for a
+/// stop ended the whole mesh at a `fg`; going on after one without more
+/// would lose the SIGTERM that a shell's `kill %1` and systemd send to a
+/// stopped job just before their SIGCONT (the SIGCONT is then the last
+/// signal). Hence a flag that SIGINT and SIGTERM set and nothing clears,
+/// seen by every node of the process (iceoryx2 hands its request to the
+/// first that asks); our handler then calls iceoryx2's, whose WaitSets go
+/// on seeing the request. SIGTSTP (Ctrl-Z) gets its default action back:
+/// caught by iceoryx2 it suspended nothing; now the job stops, like any
+/// other in a terminal, and goes on at `fg`. SIGCONT gets its default back
+/// too: with iceoryx2's handler (no SA_RESTART) every resume broke the
+/// blocking calls of every thread with EINTR (a serial read, a sleep);
+/// without a handler the kernel restarts most of them, and what it does not
+/// (a WaitSet's epoll_wait) returns `Interrupt`, which is no stop.
+mod signals {
+    use super::*;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+    static TERMINATION: AtomicBool = AtomicBool::new(false);
+    /// iceoryx2's handlers of SIGINT and SIGTERM, called after ours.
+    static CHAINED: [AtomicUsize; 2] = [AtomicUsize::new(0), AtomicUsize::new(0)];
+    const SIGNALS: [libc::c_int; 2] = [libc::SIGINT, libc::SIGTERM];
+
+    pub fn requested() -> bool {
+        TERMINATION.load(Ordering::SeqCst)
+    }
+
+    pub fn note(r: Result<(), NodeWaitFailure>) {
+        if let Err(NodeWaitFailure::TerminationRequest) = r {
+            TERMINATION.store(true, Ordering::SeqCst);
+        }
+    }
+
+    extern "C" fn on_termination(sig: libc::c_int) {
+        TERMINATION.store(true, Ordering::SeqCst);
+        let i = usize::from(sig == libc::SIGTERM);
+        let previous = CHAINED[i].load(Ordering::SeqCst);
+        if previous != 0 {
+            // SAFETY: `previous` is the plain handler (not SA_SIGINFO) that
+            // was installed for this signal before ours, checked in
+            // `install`; iceoryx2's stores the signal in an atomic, which is
+            // async-signal-safe.
+            let f: extern "C" fn(libc::c_int) = unsafe { std::mem::transmute(previous) };
+            f(sig);
+        }
+    }
+
+    /// Once per process, with its first node.
+    pub fn install(node: &Node<ipc::Service>) {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // iceoryx2 installs its handlers when it is first asked: now,
+            // so that ours go on top and it never replaces them.
+            note(node.wait(Duration::ZERO));
+            for (i, sig) in SIGNALS.into_iter().enumerate() {
+                // SAFETY: sigaction with zeroed structs that we fill; the
+                // handler only touches atomics.
+                unsafe {
+                    let mut old: libc::sigaction = std::mem::zeroed();
+                    if libc::sigaction(sig, std::ptr::null(), &mut old) != 0 {
+                        continue;
+                    }
+                    let plain = old.sa_flags & libc::SA_SIGINFO == 0
+                        && old.sa_sigaction != libc::SIG_DFL
+                        && old.sa_sigaction != libc::SIG_IGN;
+                    if plain {
+                        CHAINED[i].store(old.sa_sigaction, Ordering::SeqCst);
+                    }
+                    let mut new: libc::sigaction = std::mem::zeroed();
+                    new.sa_sigaction = on_termination as extern "C" fn(libc::c_int) as usize;
+                    // No SA_RESTART, as iceoryx2's: a blocking call returns
+                    // and the loop sees the request at once.
+                    new.sa_flags = 0;
+                    libc::sigemptyset(&mut new.sa_mask);
+                    libc::sigaction(sig, &new, std::ptr::null_mut());
+                }
+            }
+            // SAFETY: restores the default disposition of two signals.
+            unsafe {
+                libc::signal(libc::SIGTSTP, libc::SIG_DFL);
+                libc::signal(libc::SIGCONT, libc::SIG_DFL);
+            }
+        });
+    }
+}
+
+/// True once SIGINT or SIGTERM reached this process (sticky; see [`signals`]).
+pub fn termination_requested() -> bool {
+    signals::requested()
+}
+
+/// For a loop on a WaitSet: whether what its wait returned ends the loop.
+/// A termination request does (now or earlier); an `Interrupt` alone is any
+/// other signal (the SIGCONT of a resume) and does not.
+pub fn terminates(r: iceoryx2::waitset::WaitSetRunResult) -> bool {
+    use iceoryx2::waitset::WaitSetRunResult;
+    matches!(r, WaitSetRunResult::TerminationRequest) || termination_requested()
+}
+
 impl Mesh {
     /// `name` is the process name; it shows in iceoryx2's node list.
     pub fn open(name: &str, domain: &Domain) -> Result<Self, IpcError> {
@@ -102,6 +210,7 @@ impl Mesh {
             .config(&config)
             .create::<ipc::Service>()
             .map_err(iox(format!("create node `{name}`")))?;
+        signals::install(&node);
         let heartbeat = event_service(&node, &heartbeat_service(name))?
             .notifier_builder()
             .create()
@@ -149,20 +258,23 @@ impl Mesh {
     /// False once SIGINT or SIGTERM arrived: the loop should end. Beats.
     pub fn running(&self) -> bool {
         self.beat();
-        self.node.wait(Duration::ZERO).is_ok()
+        signals::note(self.node.wait(Duration::ZERO));
+        !signals::requested()
     }
 
-    /// Sleep up to `d`, returning false on a termination request. Beats while
-    /// it sleeps, so a long back-off is not mistaken for a hang.
+    /// Sleep `d`, returning false on a termination request. Beats while it
+    /// sleeps, so a long back-off is not mistaken for a hang. Any other
+    /// signal that breaks the sleep (SIGCONT after a stop) does not end it.
     pub fn sleep(&self, d: Duration) -> bool {
         let end = std::time::Instant::now() + d;
         loop {
             self.beat();
             let left = end.saturating_duration_since(std::time::Instant::now());
-            if self.node.wait(left.min(HEARTBEAT_PERIOD)).is_err() {
+            signals::note(self.node.wait(left.min(HEARTBEAT_PERIOD)));
+            if signals::requested() {
                 return false;
             }
-            if left <= HEARTBEAT_PERIOD {
+            if std::time::Instant::now() >= end {
                 return true;
             }
         }

@@ -473,7 +473,7 @@ fn run_loop(
     let (mut running, mut status_seq) = (shared::msg::ActionCommand::default(), 0u64);
     let mut last_step = 0u64;
     let now_ns_since = |t: u64| shared::clock::now_ns().saturating_sub(t);
-    let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
+    let mut on_event = |id: WaitSetAttachmentId<ipc::Service>| {
         let pose_event = id.has_event_from(&on_pose);
         if !(pose_event || id.has_event_from(&tick)) {
             return CallbackProgression::Continue;
@@ -561,10 +561,16 @@ fn run_loop(
             }
         }
     };
-    waitset
-        .wait_and_process(on_event)
-        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))
-        .context("action loop")?;
+    loop {
+        let r = waitset
+            .wait_and_process(&mut on_event)
+            .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))
+            .context("action loop")?;
+        // An interrupt alone (the SIGCONT of a resume) is no reason to stop.
+        if r != iceoryx2::waitset::WaitSetRunResult::Interrupt || shared::ipc::terminates(r) {
+            break;
+        }
+    }
     match error {
         Some(e) => Err(e),
         None => Ok(()),

@@ -17,7 +17,6 @@ use crate::history::{History, Lookup};
 use crate::source::{FrameSource, SimFrames};
 use anyhow::{Context, Result};
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
 use shared::clock::now_ns;
 use shared::config::VehicleConfig;
 use shared::geometry::Pose2;
@@ -132,10 +131,8 @@ fn collect(
             |_| CallbackProgression::Continue,
             Duration::from_millis(50),
         )?;
-        if matches!(
-            r,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        ) {
+        // An interrupt alone (the SIGCONT of a resume) is no reason to stop.
+        if shared::ipc::terminates(r) {
             break;
         }
         pose_sub.drain_events();
@@ -198,10 +195,8 @@ fn frames_loop(
         mesh.beat();
         let r =
             waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, tick)?;
-        if matches!(
-            r,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        ) {
+        // An interrupt alone (the SIGCONT of a resume) is no reason to stop.
+        if shared::ipc::terminates(r) {
             break;
         }
         source.drain();

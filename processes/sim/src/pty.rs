@@ -40,11 +40,17 @@ impl PtyDevice {
         })
     }
 
-    /// Read what the driver sent; an empty slice when nothing came in time.
+    /// Read what the driver sent; an empty slice when nothing came in time,
+    /// or when a signal broke the read (a device must not die of a SIGCONT).
     pub fn read<'a>(&mut self, buf: &'a mut [u8]) -> Result<&'a [u8]> {
         match self.master.read(buf) {
             Ok(n) => Ok(&buf[..n]),
-            Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
+                ) =>
+            {
                 Ok(&buf[..0])
             }
             Err(e) => Err(e.into()),

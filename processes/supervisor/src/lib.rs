@@ -9,6 +9,11 @@
 //! Children die with the supervisor: each sets PR_SET_PDEATHSIG from its main
 //! thread and then checks that its parent is still the pid that spawned it,
 //! which closes the race of a supervisor killed between fork and prctl.
+//!
+//! Time the supervisor itself did not run (SIGSTOP, Ctrl-Z, a starved core)
+//! does not count against its
+//! children's heartbeat and ready deadlines: it did not watch them then,
+//! and a child suspended with it would be killed as hung at the resume.
 
 pub mod policy;
 
@@ -59,6 +64,11 @@ pub struct Options {
     /// thread's node would never see it.
     pub stop: Option<Arc<AtomicBool>>,
 }
+
+/// A tick of the supervisor later than this means it was not running (or
+/// not scheduled): the gap is taken off its children's deadlines. Shorter
+/// than the shortest heartbeat deadline of config/mesh.toml (500 ms).
+const STALL: Duration = Duration::from_millis(250);
 
 /// One death, for the history.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -247,12 +257,18 @@ impl Supervisor {
                 .join(", "),
             self.domain.prefix
         );
+        let mut last_tick = Instant::now();
         while !self.stop_requested() {
             if !self.mesh.sleep(tick) {
                 if let Some(stop) = &self.stop {
                     stop.store(true, Ordering::SeqCst);
                 }
                 break;
+            }
+            let gap = last_tick.elapsed();
+            last_tick = Instant::now();
+            if gap > STALL {
+                self.unwatched(gap - tick);
             }
             for i in 0..self.children.len() {
                 self.tend(i);
@@ -266,6 +282,22 @@ impl Supervisor {
         self.stop_all();
         status.publish(self.status())?;
         Ok(())
+    }
+
+    /// The supervisor did not run for `gap`: move every deadline it keeps
+    /// (last heartbeat, start of a start) later by as much, so a child is
+    /// judged only on time that was watched. Beats sent meanwhile are still
+    /// in the listeners and count at the next tick.
+    fn unwatched(&mut self, gap: Duration) {
+        tracing::warn!(
+            "the supervisor did not run for {} ms (stopped or starved): \
+             that time does not count against heartbeat and ready deadlines",
+            gap.as_millis()
+        );
+        for c in &mut self.children {
+            c.last_beat = c.last_beat.map(|b| b + gap);
+            c.started = c.started.map(|s| s + gap);
+        }
     }
 
     fn deps_ready(&self, i: usize) -> bool {
