@@ -18,8 +18,17 @@ pub fn dir(state_dir: &Path, domain: &Domain) -> PathBuf {
     state_dir.join(domain.prefix.trim_end_matches('_'))
 }
 
-/// Remove a domain's checkpoints (a fresh run).
+/// Remove a domain's checkpoints (a fresh run). Only for a domain whose
+/// prefix is a plain name: `dir` joins it to `state_dir`, and a `/` or `..`
+/// in it would point `remove_dir_all` elsewhere.
 pub fn clear(state_dir: &Path, domain: &Domain) {
+    if let Err(reason) = Domain::check(&domain.prefix) {
+        tracing::error!(
+            "not removing checkpoints of domain `{}`: {reason}",
+            domain.prefix
+        );
+        return;
+    }
     let d = dir(state_dir, domain);
     match std::fs::remove_dir_all(&d) {
         Ok(()) => tracing::debug!("removed checkpoints in {}", d.display()),

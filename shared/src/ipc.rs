@@ -25,6 +25,13 @@ pub enum IpcError {
     Iceoryx { what: String, detail: String },
     #[error(transparent)]
     Config(#[from] ConfigError),
+    #[error("domain prefix `{prefix}`{source_}: {reason}")]
+    Prefix {
+        prefix: String,
+        /// Where it came from (` (FORKMESH_PREFIX)`), or empty.
+        source_: String,
+        reason: String,
+    },
 }
 
 fn iox<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
@@ -41,19 +48,76 @@ pub struct Domain {
     pub prefix: String,
 }
 
+/// The longest domain prefix: iceoryx2 appends a service's hash and a
+/// suffix to it, within a file name of 255 bytes.
+pub const PREFIX_MAX: usize = 64;
+
 impl Domain {
     /// `$FORKMESH_PREFIX`, else config/iceoryx2.toml's `global.prefix` followed
     /// by the vehicle id, so two vehicles on one host never share a service.
+    /// Either is checked ([`Domain::check`]) before anything uses it.
     pub fn resolve(vehicle_id: &str) -> Result<Self, IpcError> {
-        if let Ok(p) = std::env::var(PREFIX_ENV)
-            && !p.is_empty()
-        {
-            return Ok(Self { prefix: p });
+        if let Some(p) = std::env::var_os(PREFIX_ENV) {
+            let prefix = p.into_string().map_err(|p| IpcError::Prefix {
+                prefix: p.to_string_lossy().into_owned(),
+                source_: format!(" ({PREFIX_ENV})"),
+                reason: "not UTF-8".into(),
+            })?;
+            return Self::check(&prefix)
+                .map(|()| Self {
+                    prefix: prefix.clone(),
+                })
+                .map_err(|reason| IpcError::Prefix {
+                    prefix,
+                    source_: format!(" ({PREFIX_ENV})"),
+                    reason,
+                });
         }
         let base = base_config(&config_dir().join("iceoryx2.toml"))?;
-        Ok(Self {
-            prefix: format!("{}{}_", base.global.prefix, vehicle_id),
-        })
+        Self::new(format!("{}{}_", base.global.prefix, vehicle_id))
+    }
+
+    /// A domain with a checked prefix.
+    pub fn new(prefix: String) -> Result<Self, IpcError> {
+        match Self::check(&prefix) {
+            Ok(()) => Ok(Self { prefix }),
+            Err(reason) => Err(IpcError::Prefix {
+                prefix,
+                source_: String::new(),
+                reason,
+            }),
+        }
+    }
+
+    /// A prefix names files in /dev/shm and /tmp/iceoryx2 and is the name of
+    /// the domain's folders of locks and checkpoints, which are removed with
+    /// `remove_dir_all`: so it is a plain name, never a path. ASCII letters,
+    /// digits, `-` and `_`; it starts with a letter or a digit (never `.`,
+    /// `..`, `/` or empty once the trailing `_` is cut) and ends with `_`
+    /// (the separator from what iceoryx2 appends); at most [`PREFIX_MAX`].
+    pub fn check(prefix: &str) -> Result<(), String> {
+        if prefix.is_empty() {
+            return Err("empty".into());
+        }
+        if prefix.len() > PREFIX_MAX {
+            return Err(format!("longer than {PREFIX_MAX} bytes"));
+        }
+        if let Some(c) = prefix
+            .chars()
+            .find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_'))
+        {
+            return Err(format!(
+                "`{}` is not allowed (only ASCII letters, digits, `-` and `_`)",
+                c.escape_default()
+            ));
+        }
+        if !prefix.starts_with(|c: char| c.is_ascii_alphanumeric()) {
+            return Err("must start with a letter or a digit".into());
+        }
+        if !prefix.ends_with('_') {
+            return Err("must end with `_`".into());
+        }
+        Ok(())
     }
 
     pub fn config(&self) -> Result<Config, IpcError> {
@@ -545,6 +609,34 @@ mod tests {
     use super::*;
     use crate::msg::{FRAME_HEIGHT, FRAME_WIDTH, Frame};
     use crate::topics;
+
+    #[test]
+    fn a_domain_prefix_is_a_plain_name() {
+        for ok in ["fm_fm01_", "fm_t123x4_", "a_", "fm-1_"] {
+            assert_eq!(Domain::check(ok), Ok(()), "{ok}");
+        }
+        for bad in [
+            "",
+            "_",
+            "__",
+            "/",
+            "/tmp/x_",
+            "../x_",
+            "fm_/../_",
+            "fm",
+            ".x_",
+            "fm x_",
+            "fm\u{e9}_",
+        ] {
+            assert!(Domain::check(bad).is_err(), "`{bad}` accepted");
+        }
+        assert!(Domain::check(&format!("{}_", "a".repeat(PREFIX_MAX))).is_err());
+        // SAFETY: this test alone reads or writes FORKMESH_PREFIX.
+        unsafe { std::env::set_var(PREFIX_ENV, "/tmp/x_") };
+        let e = Domain::resolve("fm01").unwrap_err().to_string();
+        unsafe { std::env::remove_var(PREFIX_ENV) };
+        assert!(e.contains(PREFIX_ENV) && e.contains("/tmp/x_"), "{e}");
+    }
 
     #[test]
     fn a_frame_goes_through_in_place_and_the_domain_is_cleaned() {

@@ -122,6 +122,7 @@ pub fn load() -> Result<(VehicleConfig, Domain)> {
 }
 
 fn clean() -> Result<()> {
+    shared::logging::init("clean");
     let (_, domain) = load()?;
     let n = shared::ipc::clean_domain(&domain);
     println!("domain {}: removed {n} stale files", domain.prefix);

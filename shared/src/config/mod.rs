@@ -85,9 +85,12 @@ impl Source {
             .text
             .parse()
             .map_err(|e: toml::de::Error| self.parse_error(e))?;
+        let mut applied = Vec::new();
         for (key, value) in overrides {
-            apply_override(&mut table, key, value)?;
+            let old = apply_override(&mut table, key, value)?;
+            applied.push(describe_override(key, table_get(&table, key), old.as_ref()));
         }
+        report_overrides(&self.file, &applied);
         let text = toml::to_string(&table).map_err(|e| ConfigError::Parse {
             file: self.file.clone(),
             message: e.to_string(),
@@ -211,7 +214,47 @@ fn flatten(s: &str) -> String {
         .join(" ")
 }
 
-fn apply_override(table: &mut toml::Table, key: &str, value: &str) -> Result<(), ConfigError> {
+/// `key = new (was old)`, for the log.
+fn describe_override(key: &str, new: Option<&toml::Value>, old: Option<&toml::Value>) -> String {
+    let new = new.map_or_else(String::new, ToString::to_string);
+    let was = old.map_or_else(|| "not in the file".to_string(), |o| format!("was {o}"));
+    format!("{key} = {new} ({was})")
+}
+
+/// An override is never silent: each process says once, in its log, what
+/// it runs with instead of the file.
+fn report_overrides(file: &Path, applied: &[String]) {
+    static SAID: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+    if applied.is_empty() {
+        return;
+    }
+    let line = format!(
+        "{SET_ENV} overrides {}: {}",
+        file.display(),
+        applied.join("; ")
+    );
+    let mut said = SAID.lock().unwrap_or_else(|p| p.into_inner());
+    if !said.contains(&line) {
+        tracing::info!("{line}");
+        said.push(line);
+    }
+}
+
+fn table_get<'t>(table: &'t toml::Table, key: &str) -> Option<&'t toml::Value> {
+    let mut parts = key.split('.');
+    let mut cur = table.get(parts.next()?)?;
+    for p in parts {
+        cur = cur.as_table()?.get(p)?;
+    }
+    Some(cur)
+}
+
+/// Set `key` (dotted) to `value`; the value it replaces, if any.
+fn apply_override(
+    table: &mut toml::Table,
+    key: &str,
+    value: &str,
+) -> Result<Option<toml::Value>, ConfigError> {
     let err = |reason: &str| ConfigError::Override {
         entry: format!("{key}={value}"),
         reason: reason.to_string(),
@@ -233,9 +276,12 @@ fn apply_override(table: &mut toml::Table, key: &str, value: &str) -> Result<(),
             .as_table_mut()
             .ok_or_else(|| err("a part of the key is not a table"))?;
     }
-    cur.insert(leaf.to_string(), value);
-    Ok(())
+    Ok(cur.insert(leaf.to_string(), value))
 }
+
+/// The files `FORKMESH_SET` entries can name (`mesh:key=value`); an entry
+/// without one is for vehicle.toml.
+pub const OVERRIDE_FILES: [&str; 3] = ["vehicle", "mesh", "mission"];
 
 /// Overrides from `FORKMESH_SET` whose key starts with `prefix.` (prefix
 /// stripped), e.g. prefix `vehicle` takes `vehicle.limits.v_max_mps=0.5`.
@@ -256,9 +302,16 @@ pub fn parse_overrides(all: &str, prefix: &str) -> Result<Vec<(String, String)>,
         })?;
         let key = key.trim();
         let (file, rest) = match key.split_once(':') {
-            Some((f, r)) => (f, r),
+            Some((f, r)) => (f.trim(), r.trim()),
             None => ("vehicle", key),
         };
+        // An entry every loader skips would be dropped without a word.
+        if !OVERRIDE_FILES.contains(&file) {
+            return Err(ConfigError::Override {
+                entry: entry.to_string(),
+                reason: format!("no file `{file}` (one of {})", OVERRIDE_FILES.join(", ")),
+            });
+        }
         if file == prefix {
             out.push((rest.to_string(), value.trim().to_string()));
         }
@@ -319,6 +372,29 @@ mod tests {
         let o = parse_overrides("limits.v=1; mesh:x.y=2", "mesh").unwrap();
         assert_eq!(o, vec![("x.y".to_string(), "2".to_string())]);
         assert!(parse_overrides("novalue", "vehicle").is_err());
+    }
+
+    #[test]
+    fn an_override_for_an_unknown_file_is_refused_by_every_loader() {
+        for prefix in OVERRIDE_FILES {
+            let e = parse_overrides("limits.v=1; vehicel:limits.v=2", prefix)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("vehicel") && e.contains("no file"), "{e}");
+        }
+    }
+
+    #[test]
+    fn an_override_returns_what_it_replaces() {
+        let mut t: toml::Table = "[a]\nx = 1.0\n".parse().unwrap();
+        let old = apply_override(&mut t, "a.x", "2.5").unwrap();
+        assert_eq!(old, Some(toml::Value::Float(1.0)));
+        assert_eq!(table_get(&t, "a.x"), Some(&toml::Value::Float(2.5)));
+        assert_eq!(
+            describe_override("a.x", table_get(&t, "a.x"), old.as_ref()),
+            "a.x = 2.5 (was 1.0)"
+        );
+        assert_eq!(apply_override(&mut t, "a.y", "1").unwrap(), None);
     }
 
     #[test]
