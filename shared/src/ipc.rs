@@ -6,7 +6,7 @@
 
 use crate::config::{ConfigError, config_dir};
 use crate::topics::{Topic, qos};
-use iceoryx2::node::NodeWaitFailure;
+use iceoryx2::node::{NodeView, NodeWaitFailure};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -563,13 +563,52 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
     }
 }
 
+/// The nodes of a domain whose process is alive, as (name, pid), by
+/// iceoryx2's own liveness (a lock per node that dies with its process).
+pub fn alive_nodes(domain: &Domain) -> Result<Vec<(String, u32)>, IpcError> {
+    let mut alive = Vec::new();
+    Node::<ipc::Service>::list(&domain.config()?, |state| {
+        if let NodeState::Alive(view) = state {
+            let (name, pid) = view.details().as_ref().map_or_else(
+                || ("?".to_string(), 0),
+                |d| (d.name().to_string(), d.process_id().value() as u32),
+            );
+            alive.push((name, pid));
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(iox(format!("list the nodes of domain {}", domain.prefix)))?;
+    Ok(alive)
+}
+
 /// After a mesh stopped: clean its dead nodes through iceoryx2, then remove
-/// whatever files of the domain are left. Returns the number of files removed.
+/// whatever files of the domain are left, unless a node of the domain is
+/// still alive (a `forkmesh watch`, a test's observer): its files are not
+/// stale, and removing them would cut it off from the services of the next
+/// mesh. Returns the number of files removed.
 pub fn clean_domain(domain: &Domain) -> usize {
     if let Ok(mesh) = Mesh::open("cleaner", domain) {
         mesh.cleanup_dead_nodes();
     }
-    remove_domain_files(&domain.prefix)
+    match alive_nodes(domain) {
+        Ok(alive) if alive.is_empty() => remove_domain_files(&domain.prefix),
+        Ok(alive) => {
+            let list: Vec<String> = alive
+                .iter()
+                .map(|(n, p)| format!("{n} (pid {p})"))
+                .collect();
+            tracing::info!(
+                "domain {}: leaving its files to the nodes still alive: {}",
+                domain.prefix,
+                list.join(", ")
+            );
+            0
+        }
+        Err(e) => {
+            tracing::warn!("domain {}: {e}; leaving its files", domain.prefix);
+            0
+        }
+    }
 }
 
 /// Where iceoryx2 (default config) keeps a domain's files, each named with

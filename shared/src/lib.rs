@@ -7,6 +7,7 @@ pub mod clock;
 pub mod config;
 pub mod geometry;
 pub mod ipc;
+pub mod lock;
 pub mod logging;
 pub mod map;
 pub mod model;

@@ -259,6 +259,8 @@ impl Drop for TestMesh {
             let _ = c.wait();
         }
         shared::ipc::clean_domain(&self.domain);
+        // Every process of the domain is gone: its locks can go too.
+        shared::lock::remove_dir(&self.domain);
         if !std::thread::panicking() {
             let _ = std::fs::remove_dir_all(&self.dir);
         } else {

@@ -10,10 +10,11 @@ mod status;
 mod up;
 mod watch;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use shared::config::VehicleConfig;
 use shared::ipc::Domain;
+use shared::lock::{self, LockError};
 
 #[derive(Parser)]
 #[command(
@@ -121,9 +122,45 @@ pub fn load() -> Result<(VehicleConfig, Domain)> {
     Ok((cfg, domain))
 }
 
+/// What a killed mesh left is stale only when nothing of the domain runs:
+/// refused while a supervisor, a process of the mesh or any other node
+/// (watch, drive, a test's observer) is alive. The locks taken meanwhile
+/// keep a mesh or a process from starting during the clean.
 fn clean() -> Result<()> {
     shared::logging::init("clean");
     let (_, domain) = load()?;
+    let _up = lock::acquire(&domain, lock::UP).map_err(|e| match e {
+        LockError::Held { pid, .. } => anyhow::anyhow!(
+            "a mesh runs in domain {}: its supervisor is pid {pid}; not cleaning \
+             under it (clean is for what a killed mesh left; stop it: kill -INT {pid})",
+            domain.prefix
+        ),
+        e => e.into(),
+    })?;
+    let mut _held = Vec::new();
+    for p in Process::value_variants() {
+        match lock::acquire(&domain, p.name()) {
+            Ok(h) => _held.push(h),
+            Err(LockError::Held { pid, .. }) => bail!(
+                "{} runs in domain {} as pid {pid}: not cleaning under it",
+                p.name(),
+                domain.prefix
+            ),
+            Err(e) => return Err(e.into()),
+        }
+    }
+    let alive = shared::ipc::alive_nodes(&domain)?;
+    if !alive.is_empty() {
+        let list: Vec<String> = alive
+            .iter()
+            .map(|(name, pid)| format!("{name} (pid {pid})"))
+            .collect();
+        bail!(
+            "nodes alive in domain {}: {}; not cleaning under them",
+            domain.prefix,
+            list.join(", ")
+        );
+    }
     let n = shared::ipc::clean_domain(&domain);
     println!("domain {}: removed {n} stale files", domain.prefix);
     Ok(())
@@ -133,6 +170,17 @@ fn run_process(process: Process) -> Result<()> {
     shared::logging::init(process.name());
     supervisor::die_with_parent();
     let (cfg, domain) = load()?;
+    // One of a kind per domain: a second simulator would replace the
+    // first's device links, a second bridge would share the PLC's line, a
+    // second action process would command the same motors.
+    let _one = lock::acquire(&domain, process.name()).map_err(|e| match e {
+        LockError::Held { pid, .. } => anyhow::anyhow!(
+            "{} already runs in domain {} as pid {pid}; not starting a second one",
+            process.name(),
+            domain.prefix
+        ),
+        e => e.into(),
+    })?;
     tracing::info!("{} starting in domain {}", process.name(), domain.prefix);
     match process {
         Process::Sim => sim::run(&cfg, &domain),

@@ -39,6 +39,9 @@ pub fn run(args: UpArgs) -> Result<()> {
         args.sensors,
     )?;
     let (cfg, domain) = crate::load()?;
+    // Before any port is opened: a mission never starts in the domain of a
+    // running mesh (its task would go to that mesh).
+    let launch = supervisor::Launch::claim(&domain)?;
     let map_file = map_file.unwrap_or_else(|| cfg.sim.map.clone());
     let map = Map::load(&map_file)?;
     check_tasks(&mission, &mission_file, &map, &map_file)?;
@@ -69,6 +72,7 @@ pub fn run(args: UpArgs) -> Result<()> {
             mesh_file: args.mesh.clone(),
             history_file: args.history.clone(),
             stop: Some(stop.clone()),
+            launch,
         };
         let domain = domain.clone();
         std::thread::Builder::new()

@@ -83,12 +83,15 @@ pub fn up(args: UpArgs) -> Result<()> {
         return crate::mission::run(args);
     }
     let (_cfg, domain) = crate::load()?;
+    // First: a second `up` in the domain of a running mesh touches nothing.
+    let launch = supervisor::Launch::claim(&domain)?;
     supervisor::up(
         supervisor::Options {
             sim: args.sim,
             mesh_file: args.mesh,
             history_file: args.history,
             stop: None,
+            launch,
         },
         &domain,
     )

@@ -10,12 +10,15 @@
 //! thread and then checks that its parent is still the pid that spawned it,
 //! which closes the race of a supervisor killed between fork and prctl.
 //!
-//! Time the supervisor itself did not run (SIGSTOP, Ctrl-Z, a starved core)
-//! does not count against its
+//! One supervisor per domain ([`Launch`]). Time the supervisor itself did
+//! not run (SIGSTOP, Ctrl-Z, a starved core) does not count against its
 //! children's heartbeat and ready deadlines: it did not watch them then,
 //! and a child suspended with it would be killed as hung at the resume.
 
+pub mod launch;
 pub mod policy;
+
+pub use launch::Launch;
 
 use anyhow::{Context, Result};
 use policy::{Exit, Intensity};
@@ -63,6 +66,8 @@ pub struct Options {
     /// iceoryx2 hands a signal to the first node that asks, so another
     /// thread's node would never see it.
     pub stop: Option<Arc<AtomicBool>>,
+    /// The domain, taken before anything was touched ([`Launch::claim`]).
+    pub launch: Launch,
 }
 
 /// A tick of the supervisor later than this means it was not running (or
