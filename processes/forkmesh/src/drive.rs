@@ -1,12 +1,15 @@
 //! Manual jog: publish constant motor commands at the control rate for a given
 //! time (a forklift's manual mode), showing a live line with the pose and speed
 //! the mesh reports. The first cycles ask the bridge for a fault reset, like an
-//! operator pressing the reset button before driving.
+//! operator pressing the reset button before driving. The fork moves only
+//! when `--fork` says so: without it the jog holds the fork at the height the
+//! PLC measured before the first command (a default of 0 would lower a
+//! carried load), and with no measurement it does not drive at all.
 
-use anyhow::Result;
+use anyhow::{Result, bail};
 use shared::clock::now_ns;
-use shared::ipc::Mesh;
-use shared::msg::{CommandMode, MotorCommand};
+use shared::ipc::{Mesh, Sub};
+use shared::msg::{CommandMode, MotorCommand, VehicleState};
 use shared::topics;
 use std::io::Write;
 use std::time::{Duration, Instant};
@@ -19,7 +22,7 @@ pub struct DriveArgs {
     /// Steering angle of the rear wheel, rad (positive turns clockwise).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub steer: f64,
-    /// Fork height, m.
+    /// Fork height, m (default: held where it is, as resource/vehicle measures it).
     #[arg(long)]
     pub fork: Option<f64>,
     /// How long to drive, s.
@@ -38,17 +41,24 @@ pub fn drive(args: DriveArgs) -> Result<()> {
         "--for must be a duration in seconds"
     );
     anyhow::ensure!(
-        args.v.is_finite() && args.steer.is_finite(),
-        "--v and --steer must be numbers"
+        args.v.is_finite() && args.steer.is_finite() && args.fork.is_none_or(f64::is_finite),
+        "--v, --steer and --fork must be numbers"
     );
     let mesh = Mesh::open("drive", &domain)?;
+    let vehicle = mesh.subscriber(topics::VEHICLE)?;
+    let (fork, mut state) = match args.fork {
+        Some(f) => (f, None),
+        None => {
+            let s = measured(&mesh, &vehicle)?;
+            tracing::info!("the fork is held at {:.3} m (measured)", s.fork_m);
+            (s.fork_m, Some(s))
+        }
+    };
     let commands = mesh.publisher(topics::MOTOR_COMMAND)?;
     let poses = mesh.subscriber(topics::POSE)?;
-    let vehicle = mesh.subscriber(topics::VEHICLE)?;
     let period = Duration::from_secs_f64(1.0 / cfg.control.rate_hz);
-    let fork = args.fork.unwrap_or(0.0);
     let start = Instant::now();
-    let (mut pose, mut state) = (None, None);
+    let mut pose = None;
     let mut seq = 0;
     let mut next = start;
     let mut stdout = std::io::stdout();
@@ -120,4 +130,24 @@ pub fn drive(args: DriveArgs) -> Result<()> {
         println!();
     }
     Ok(())
+}
+
+/// How long to wait for the PLC bridge's state (it publishes every 20 ms).
+const MEASURE_WAIT: Duration = Duration::from_secs(1);
+
+/// The vehicle's state with a measured fork height, before any command.
+fn measured(mesh: &Mesh, vehicle: &Sub<VehicleState>) -> Result<VehicleState> {
+    let start = Instant::now();
+    while start.elapsed() < MEASURE_WAIT && mesh.running() {
+        if let Some(s) = vehicle.wait(Duration::from_millis(50))?
+            && s.fork_m.is_finite()
+        {
+            return Ok(s);
+        }
+    }
+    bail!(
+        "no resource/vehicle within {} s (is the PLC bridge up?): without --fork \
+         the fork is held at its measured height, and none was measured; not driving",
+        MEASURE_WAIT.as_secs_f64()
+    )
 }
