@@ -212,7 +212,7 @@ mod signals {
         }
     }
 
-    /// Once per process, with its first node.
+    /// Once per process, at its first beat.
     pub fn install(node: &Node<ipc::Service>) {
         static ONCE: std::sync::Once = std::sync::Once::new();
         ONCE.call_once(|| {
@@ -274,7 +274,6 @@ impl Mesh {
             .config(&config)
             .create::<ipc::Service>()
             .map_err(iox(format!("create node `{name}`")))?;
-        signals::install(&node);
         let heartbeat = event_service(&node, &heartbeat_service(name))?
             .notifier_builder()
             .create()
@@ -291,7 +290,13 @@ impl Mesh {
     /// Emit the heartbeat if one is due. It is called from [`Mesh::running`] and
     /// [`Mesh::sleep`], that is from each process's own loop: a loop that hangs
     /// (deadlock, SIGSTOP) stops beating, which a heartbeat thread would hide.
+    ///
+    /// The first beat of a process installs its signal handling (see
+    /// [`signals`]): a process that only reads the mesh and never loops on
+    /// it (a test's observer) keeps the default dispositions, so Ctrl-C
+    /// still ends it.
     pub fn beat(&self) {
+        signals::install(&self.node);
         if self.last_beat.get().elapsed() >= HEARTBEAT_PERIOD {
             self.last_beat.set(std::time::Instant::now());
             if let Err(e) = self.heartbeat.notify() {
