@@ -126,6 +126,12 @@ fn up_stopped_and_continued_runs_on() {
         .expect("SIGINT did not stop the mesh");
     assert!(status.success(), "{status:?}\n{}", t.log("up"));
     assert!(t.log("up").contains("stopping the mesh"));
+    let last = sup.latest().unwrap().expect("the last status");
+    assert!(
+        last.rows().iter().all(|r| !r.ready && r.pid == 0),
+        "the stopped mesh's last status: {:?}",
+        pids(&last)
+    );
 }
 
 /// What a shell's `kill %1` and systemd do to a stopped job: SIGTERM, then

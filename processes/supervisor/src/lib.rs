@@ -528,6 +528,8 @@ impl Supervisor {
     fn stop_all(&mut self) {
         for c in self.children.iter_mut().rev() {
             c.state = ProcState::Stopping;
+            // The last status says so: a stopped mesh is not a ready one.
+            c.ready = false;
             let Some(mut child) = c.child.take() else {
                 continue;
             };
