@@ -6,6 +6,7 @@
 
 use crate::config::{ConfigError, config_dir};
 use crate::topics::{Topic, qos};
+use iceoryx2::node::{NodeView, NodeWaitFailure};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -24,6 +25,13 @@ pub enum IpcError {
     Iceoryx { what: String, detail: String },
     #[error(transparent)]
     Config(#[from] ConfigError),
+    #[error("domain prefix `{prefix}`{source_}: {reason}")]
+    Prefix {
+        prefix: String,
+        /// Where it came from (` (FORKMESH_PREFIX)`), or empty.
+        source_: String,
+        reason: String,
+    },
 }
 
 fn iox<E: Debug>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
@@ -40,19 +48,76 @@ pub struct Domain {
     pub prefix: String,
 }
 
+/// The longest domain prefix: iceoryx2 appends a service's hash and a
+/// suffix to it, within a file name of 255 bytes.
+pub const PREFIX_MAX: usize = 64;
+
 impl Domain {
     /// `$FORKMESH_PREFIX`, else config/iceoryx2.toml's `global.prefix` followed
     /// by the vehicle id, so two vehicles on one host never share a service.
+    /// Either is checked ([`Domain::check`]) before anything uses it.
     pub fn resolve(vehicle_id: &str) -> Result<Self, IpcError> {
-        if let Ok(p) = std::env::var(PREFIX_ENV)
-            && !p.is_empty()
-        {
-            return Ok(Self { prefix: p });
+        if let Some(p) = std::env::var_os(PREFIX_ENV) {
+            let prefix = p.into_string().map_err(|p| IpcError::Prefix {
+                prefix: p.to_string_lossy().into_owned(),
+                source_: format!(" ({PREFIX_ENV})"),
+                reason: "not UTF-8".into(),
+            })?;
+            return Self::check(&prefix)
+                .map(|()| Self {
+                    prefix: prefix.clone(),
+                })
+                .map_err(|reason| IpcError::Prefix {
+                    prefix,
+                    source_: format!(" ({PREFIX_ENV})"),
+                    reason,
+                });
         }
         let base = base_config(&config_dir().join("iceoryx2.toml"))?;
-        Ok(Self {
-            prefix: format!("{}{}_", base.global.prefix, vehicle_id),
-        })
+        Self::new(format!("{}{}_", base.global.prefix, vehicle_id))
+    }
+
+    /// A domain with a checked prefix.
+    pub fn new(prefix: String) -> Result<Self, IpcError> {
+        match Self::check(&prefix) {
+            Ok(()) => Ok(Self { prefix }),
+            Err(reason) => Err(IpcError::Prefix {
+                prefix,
+                source_: String::new(),
+                reason,
+            }),
+        }
+    }
+
+    /// A prefix names files in /dev/shm and /tmp/iceoryx2 and is the name of
+    /// the domain's folders of locks and checkpoints, which are removed with
+    /// `remove_dir_all`: so it is a plain name, never a path. ASCII letters,
+    /// digits, `-` and `_`; it starts with a letter or a digit (never `.`,
+    /// `..`, `/` or empty once the trailing `_` is cut) and ends with `_`
+    /// (the separator from what iceoryx2 appends); at most [`PREFIX_MAX`].
+    pub fn check(prefix: &str) -> Result<(), String> {
+        if prefix.is_empty() {
+            return Err("empty".into());
+        }
+        if prefix.len() > PREFIX_MAX {
+            return Err(format!("longer than {PREFIX_MAX} bytes"));
+        }
+        if let Some(c) = prefix
+            .chars()
+            .find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_'))
+        {
+            return Err(format!(
+                "`{}` is not allowed (only ASCII letters, digits, `-` and `_`)",
+                c.escape_default()
+            ));
+        }
+        if !prefix.starts_with(|c: char| c.is_ascii_alphanumeric()) {
+            return Err("must start with a letter or a digit".into());
+        }
+        if !prefix.ends_with('_') {
+            return Err("must end with `_`".into());
+        }
+        Ok(())
     }
 
     pub fn config(&self) -> Result<Config, IpcError> {
@@ -92,6 +157,113 @@ pub fn heartbeat_service(name: &str) -> String {
     format!("forkmesh/heartbeat/{name}")
 }
 
+/// Signals: only SIGINT and SIGTERM end a process of the mesh.
+///
+/// iceoryx2 0.10 installs a handler for every catchable signal the first
+/// time it is asked about one (`Node::wait`, a WaitSet's wait); the handler
+/// keeps the last signal caught, nothing more, and has no SA_RESTART. So
+/// `Node::wait` returns `Interrupt` when *any* of them breaks its sleep (the
+/// SIGCONT after a Ctrl-Z or a SIGSTOP, a SIGURG, ...), and
+/// `TerminationRequest` only when it is asked while the last signal is
+/// SIGINT or SIGTERM, and asking clears it. Taking every `Interrupt` for a
+/// stop ended the whole mesh at a `fg`; going on after one without more
+/// would lose the SIGTERM that a shell's `kill %1` and systemd send to a
+/// stopped job just before their SIGCONT (the SIGCONT is then the last
+/// signal). Hence a flag that SIGINT and SIGTERM set and nothing clears,
+/// seen by every node of the process (iceoryx2 hands its request to the
+/// first that asks); our handler then calls iceoryx2's, whose WaitSets go
+/// on seeing the request. SIGTSTP (Ctrl-Z) gets its default action back:
+/// caught by iceoryx2 it suspended nothing; now the job stops, like any
+/// other in a terminal, and goes on at `fg`. SIGCONT gets its default back
+/// too: with iceoryx2's handler (no SA_RESTART) every resume broke the
+/// blocking calls of every thread with EINTR (a serial read, a sleep);
+/// without a handler the kernel restarts most of them, and what it does not
+/// (a WaitSet's epoll_wait) returns `Interrupt`, which is no stop.
+mod signals {
+    use super::*;
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+    static TERMINATION: AtomicBool = AtomicBool::new(false);
+    /// iceoryx2's handlers of SIGINT and SIGTERM, called after ours.
+    static CHAINED: [AtomicUsize; 2] = [AtomicUsize::new(0), AtomicUsize::new(0)];
+    const SIGNALS: [libc::c_int; 2] = [libc::SIGINT, libc::SIGTERM];
+
+    pub fn requested() -> bool {
+        TERMINATION.load(Ordering::SeqCst)
+    }
+
+    pub fn note(r: Result<(), NodeWaitFailure>) {
+        if let Err(NodeWaitFailure::TerminationRequest) = r {
+            TERMINATION.store(true, Ordering::SeqCst);
+        }
+    }
+
+    extern "C" fn on_termination(sig: libc::c_int) {
+        TERMINATION.store(true, Ordering::SeqCst);
+        let i = usize::from(sig == libc::SIGTERM);
+        let previous = CHAINED[i].load(Ordering::SeqCst);
+        if previous != 0 {
+            // SAFETY: `previous` is the plain handler (not SA_SIGINFO) that
+            // was installed for this signal before ours, checked in
+            // `install`; iceoryx2's stores the signal in an atomic, which is
+            // async-signal-safe.
+            let f: extern "C" fn(libc::c_int) = unsafe { std::mem::transmute(previous) };
+            f(sig);
+        }
+    }
+
+    /// Once per process, at its first beat.
+    pub fn install(node: &Node<ipc::Service>) {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // iceoryx2 installs its handlers when it is first asked: now,
+            // so that ours go on top and it never replaces them.
+            note(node.wait(Duration::ZERO));
+            for (i, sig) in SIGNALS.into_iter().enumerate() {
+                // SAFETY: sigaction with zeroed structs that we fill; the
+                // handler only touches atomics.
+                unsafe {
+                    let mut old: libc::sigaction = std::mem::zeroed();
+                    if libc::sigaction(sig, std::ptr::null(), &mut old) != 0 {
+                        continue;
+                    }
+                    let plain = old.sa_flags & libc::SA_SIGINFO == 0
+                        && old.sa_sigaction != libc::SIG_DFL
+                        && old.sa_sigaction != libc::SIG_IGN;
+                    if plain {
+                        CHAINED[i].store(old.sa_sigaction, Ordering::SeqCst);
+                    }
+                    let mut new: libc::sigaction = std::mem::zeroed();
+                    new.sa_sigaction = on_termination as extern "C" fn(libc::c_int) as usize;
+                    // No SA_RESTART, as iceoryx2's: a blocking call returns
+                    // and the loop sees the request at once.
+                    new.sa_flags = 0;
+                    libc::sigemptyset(&mut new.sa_mask);
+                    libc::sigaction(sig, &new, std::ptr::null_mut());
+                }
+            }
+            // SAFETY: restores the default disposition of two signals.
+            unsafe {
+                libc::signal(libc::SIGTSTP, libc::SIG_DFL);
+                libc::signal(libc::SIGCONT, libc::SIG_DFL);
+            }
+        });
+    }
+}
+
+/// True once SIGINT or SIGTERM reached this process (sticky; see [`signals`]).
+pub fn termination_requested() -> bool {
+    signals::requested()
+}
+
+/// For a loop on a WaitSet: whether what its wait returned ends the loop.
+/// A termination request does (now or earlier); an `Interrupt` alone is any
+/// other signal (the SIGCONT of a resume) and does not.
+pub fn terminates(r: iceoryx2::waitset::WaitSetRunResult) -> bool {
+    use iceoryx2::waitset::WaitSetRunResult;
+    matches!(r, WaitSetRunResult::TerminationRequest) || termination_requested()
+}
+
 impl Mesh {
     /// `name` is the process name; it shows in iceoryx2's node list.
     pub fn open(name: &str, domain: &Domain) -> Result<Self, IpcError> {
@@ -118,7 +290,13 @@ impl Mesh {
     /// Emit the heartbeat if one is due. It is called from [`Mesh::running`] and
     /// [`Mesh::sleep`], that is from each process's own loop: a loop that hangs
     /// (deadlock, SIGSTOP) stops beating, which a heartbeat thread would hide.
+    ///
+    /// The first beat of a process installs its signal handling (see
+    /// [`signals`]): a process that only reads the mesh and never loops on
+    /// it (a test's observer) keeps the default dispositions, so Ctrl-C
+    /// still ends it.
     pub fn beat(&self) {
+        signals::install(&self.node);
         if self.last_beat.get().elapsed() >= HEARTBEAT_PERIOD {
             self.last_beat.set(std::time::Instant::now());
             if let Err(e) = self.heartbeat.notify() {
@@ -149,20 +327,23 @@ impl Mesh {
     /// False once SIGINT or SIGTERM arrived: the loop should end. Beats.
     pub fn running(&self) -> bool {
         self.beat();
-        self.node.wait(Duration::ZERO).is_ok()
+        signals::note(self.node.wait(Duration::ZERO));
+        !signals::requested()
     }
 
-    /// Sleep up to `d`, returning false on a termination request. Beats while
-    /// it sleeps, so a long back-off is not mistaken for a hang.
+    /// Sleep `d`, returning false on a termination request. Beats while it
+    /// sleeps, so a long back-off is not mistaken for a hang. Any other
+    /// signal that breaks the sleep (SIGCONT after a stop) does not end it.
     pub fn sleep(&self, d: Duration) -> bool {
         let end = std::time::Instant::now() + d;
         loop {
             self.beat();
             let left = end.saturating_duration_since(std::time::Instant::now());
-            if self.node.wait(left.min(HEARTBEAT_PERIOD)).is_err() {
+            signals::note(self.node.wait(left.min(HEARTBEAT_PERIOD)));
+            if signals::requested() {
                 return false;
             }
-            if left <= HEARTBEAT_PERIOD {
+            if std::time::Instant::now() >= end {
                 return true;
             }
         }
@@ -387,13 +568,52 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
     }
 }
 
+/// The nodes of a domain whose process is alive, as (name, pid), by
+/// iceoryx2's own liveness (a lock per node that dies with its process).
+pub fn alive_nodes(domain: &Domain) -> Result<Vec<(String, u32)>, IpcError> {
+    let mut alive = Vec::new();
+    Node::<ipc::Service>::list(&domain.config()?, |state| {
+        if let NodeState::Alive(view) = state {
+            let (name, pid) = view.details().as_ref().map_or_else(
+                || ("?".to_string(), 0),
+                |d| (d.name().to_string(), d.process_id().value() as u32),
+            );
+            alive.push((name, pid));
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(iox(format!("list the nodes of domain {}", domain.prefix)))?;
+    Ok(alive)
+}
+
 /// After a mesh stopped: clean its dead nodes through iceoryx2, then remove
-/// whatever files of the domain are left. Returns the number of files removed.
+/// whatever files of the domain are left, unless a node of the domain is
+/// still alive (a `forkmesh watch`, a test's observer): its files are not
+/// stale, and removing them would cut it off from the services of the next
+/// mesh. Returns the number of files removed.
 pub fn clean_domain(domain: &Domain) -> usize {
     if let Ok(mesh) = Mesh::open("cleaner", domain) {
         mesh.cleanup_dead_nodes();
     }
-    remove_domain_files(&domain.prefix)
+    match alive_nodes(domain) {
+        Ok(alive) if alive.is_empty() => remove_domain_files(&domain.prefix),
+        Ok(alive) => {
+            let list: Vec<String> = alive
+                .iter()
+                .map(|(n, p)| format!("{n} (pid {p})"))
+                .collect();
+            tracing::info!(
+                "domain {}: leaving its files to the nodes still alive: {}",
+                domain.prefix,
+                list.join(", ")
+            );
+            0
+        }
+        Err(e) => {
+            tracing::warn!("domain {}: {e}; leaving its files", domain.prefix);
+            0
+        }
+    }
 }
 
 /// Where iceoryx2 (default config) keeps a domain's files, each named with
@@ -433,6 +653,34 @@ mod tests {
     use super::*;
     use crate::msg::{FRAME_HEIGHT, FRAME_WIDTH, Frame};
     use crate::topics;
+
+    #[test]
+    fn a_domain_prefix_is_a_plain_name() {
+        for ok in ["fm_fm01_", "fm_t123x4_", "a_", "fm-1_"] {
+            assert_eq!(Domain::check(ok), Ok(()), "{ok}");
+        }
+        for bad in [
+            "",
+            "_",
+            "__",
+            "/",
+            "/tmp/x_",
+            "../x_",
+            "fm_/../_",
+            "fm",
+            ".x_",
+            "fm x_",
+            "fm\u{e9}_",
+        ] {
+            assert!(Domain::check(bad).is_err(), "`{bad}` accepted");
+        }
+        assert!(Domain::check(&format!("{}_", "a".repeat(PREFIX_MAX))).is_err());
+        // SAFETY: this test alone reads or writes FORKMESH_PREFIX.
+        unsafe { std::env::set_var(PREFIX_ENV, "/tmp/x_") };
+        let e = Domain::resolve("fm01").unwrap_err().to_string();
+        unsafe { std::env::remove_var(PREFIX_ENV) };
+        assert!(e.contains(PREFIX_ENV) && e.contains("/tmp/x_"), "{e}");
+    }
 
     #[test]
     fn a_frame_goes_through_in_place_and_the_domain_is_cleaned() {

@@ -8,6 +8,7 @@ pub mod commander;
 pub mod config;
 pub mod geometry;
 pub mod ipc;
+pub mod lock;
 pub mod logging;
 pub mod map;
 pub mod model;

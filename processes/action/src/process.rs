@@ -670,7 +670,7 @@ fn run_loop(
     let deadline_ns = cfg.safety.command_deadline_ms.saturating_mul(1_000_000);
     let (mut refused_seq, mut refused) = (0u64, 0u64);
     let now_ns_since = |t: u64| shared::clock::now_ns().saturating_sub(t);
-    let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
+    let mut on_event = |id: WaitSetAttachmentId<ipc::Service>| {
         let pose_event = id.has_event_from(&on_pose);
         if !(pose_event || id.has_event_from(&tick)) {
             return CallbackProgression::Continue;
@@ -776,10 +776,16 @@ fn run_loop(
             }
         }
     };
-    waitset
-        .wait_and_process(on_event)
-        .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))
-        .context("action loop")?;
+    loop {
+        let r = waitset
+            .wait_and_process(&mut on_event)
+            .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))
+            .context("action loop")?;
+        // An interrupt alone (the SIGCONT of a resume) is no reason to stop.
+        if r != iceoryx2::waitset::WaitSetRunResult::Interrupt || shared::ipc::terminates(r) {
+            break;
+        }
+    }
     match error {
         Some(e) => Err(e),
         None => Ok(()),
