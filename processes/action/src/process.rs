@@ -669,6 +669,7 @@ fn run_loop(
     let mut last_step = 0u64;
     let deadline_ns = cfg.safety.command_deadline_ms.saturating_mul(1_000_000);
     let (mut refused_seq, mut refused) = (0u64, 0u64);
+    let mut last_stop = (ProtectiveStop::None, 0u8);
     let now_ns_since = |t: u64| shared::clock::now_ns().saturating_sub(t);
     let mut on_event = |id: WaitSetAttachmentId<ipc::Service>| {
         let pose_event = id.has_event_from(&on_pose);
@@ -746,6 +747,21 @@ fn run_loop(
             last_step = now;
             let (msg, st) = core.tick(now);
             commands.publish(msg)?;
+            let stop = match st.protective {
+                ProtectiveStop::Stale => (st.protective, st.stale_inputs),
+                p => (p, 0),
+            };
+            if stop != last_stop {
+                match st.protective {
+                    ProtectiveStop::None => tracing::info!("protective stop released"),
+                    ProtectiveStop::Stale => tracing::warn!(
+                        "protective stop: stale {}",
+                        stale_input::names(st.stale_inputs)
+                    ),
+                    p => tracing::warn!("protective stop: {}", p.label()),
+                }
+                last_stop = stop;
+            }
             status_seq += 1;
             status.publish(ActionStatus {
                 stamp_ns: now,

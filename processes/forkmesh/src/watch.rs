@@ -136,22 +136,24 @@ pub fn watch(args: WatchArgs) -> Result<()> {
             println!("resource/scan     {}  {s}", scan.line(secs));
             println!("resource/vehicle  {}  {v}", vehicle.line(secs));
             println!("motor_command     {}", command.line(secs));
-            let a = status.last.map_or("-".into(), |s: shared::msg::ActionStatus| {
-                let stop = shared::msg::ProtectiveStop::from_u8(s.protective)
-                    .map_or("?", |p| p.label());
-                format!(
-                    "command {} {:?} reached {} ob {} blocked {} protective: {stop}{}",
-                    s.command_seq,
-                    shared::msg::ActionMode::from_u8(s.mode),
-                    s.reached,
-                    s.ob,
-                    s.blocked,
-                    match s.stale_inputs {
-                        0 => String::new(),
-                        b => format!(" ({})", shared::msg::stale_input::names(b)),
-                    }
-                )
-            });
+            let a = status
+                .last
+                .map_or("-".into(), |s: shared::msg::ActionStatus| {
+                    let stop = shared::msg::ProtectiveStop::from_u8(s.protective)
+                        .map_or("?", |p| p.label());
+                    format!(
+                        "command {} {:?} reached {} ob {} blocked {} protective: {stop}{}",
+                        s.command_seq,
+                        shared::msg::ActionMode::from_u8(s.mode),
+                        s.reached,
+                        s.ob,
+                        s.blocked,
+                        match s.stale_inputs {
+                            0 => String::new(),
+                            b => format!(" ({})", shared::msg::stale_input::names(b)),
+                        }
+                    )
+                });
             println!("action/status     {}  {a}", status.line(secs));
             println!();
             if args

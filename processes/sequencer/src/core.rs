@@ -105,6 +105,8 @@ pub struct Sequencer {
     fault: Option<FaultCause>,
     /// The PLC has been ready (armed) at least once.
     seen_ready: bool,
+    /// Since when some input is stale.
+    stale_since: Option<u64>,
     /// The operator pressed reset (seen, not yet acted on).
     reset_pressed: bool,
     paused_by_operator: bool,
@@ -156,6 +158,10 @@ pub struct Output {
     /// published: the `seq` is left to the publisher).
     pub transitions: Vec<SequencerState>,
 }
+
+/// A stale input holds the step only once it has lasted this long (brief
+/// gaps under load are the action process's protective stop alone).
+const STALE_HOLD_NS: u64 = 300_000_000;
 
 /// A restarted sequencer's first command seq is this far past the saved one.
 const RESUME_SEQ_GAP: u64 = 1000;
@@ -227,6 +233,7 @@ impl Sequencer {
             missed_engagements: 0,
             fault: None,
             seen_ready: false,
+            stale_since: None,
             reset_pressed: false,
             paused_by_operator: false,
             operator_seq: 0,
@@ -625,6 +632,16 @@ impl Sequencer {
             self.seen_ready = true;
         }
         let armed = v.is_some_and(|v| v.ready && !v.estop && v.bumpers == 0);
+        // The action process stops the truck on a stale input at once; the
+        // step is held (and later restarted) only for an outage that lasts.
+        if inp.stale == 0 {
+            self.stale_since = None;
+        } else if self.stale_since.is_none() {
+            self.stale_since = Some(now);
+        }
+        let stale_long = self
+            .stale_since
+            .is_some_and(|t| now.saturating_sub(t) >= STALE_HOLD_NS);
         let was_active = is_active(self.state);
         // Enter.
         if safety && self.fault != Some(FaultCause::Safety) {
@@ -646,7 +663,7 @@ impl Sequencer {
                 "PLC tripped: held until it is armed".into(),
             );
             self.fault = Some(FaultCause::Trip);
-        } else if inp.stale != 0
+        } else if stale_long
             && self.fault.is_none()
             && (was_active || self.state == SeqState::Paused)
         {
@@ -1522,6 +1539,12 @@ mod tests {
             stale_input::ACTION,
         ] {
             r.stale = bits;
+            // A gap shorter than STALE_HOLD_NS is the action process's alone.
+            for _ in 0..5 {
+                r.tick(None);
+            }
+            assert_eq!(r.sq.state(), SeqState::PathTracking, "a short gap");
+            r.tick(None);
             r.tick(None);
             assert_eq!(r.sq.state(), SeqState::Fault);
             assert!(r.sq.reason.contains("stale input"), "{}", r.sq.reason);

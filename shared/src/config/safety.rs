@@ -29,7 +29,9 @@ pub struct SafetyConfig {
     /// Added to each side of the body (and fork) in the protective field.
     pub field_side_m: f64,
     /// What the laser saw free or occupied is kept this long for the rear
-    /// protection (reversing is blind: the laser looks ahead).
+    /// protection (reversing is blind: the laser looks ahead). Long: a truck
+    /// that waited in an aisle must still back out of it; what came in
+    /// behind it since is the rear bumper's, at a speed the bumper stops.
     pub seen_keep_s: f64,
     /// The rear bumper's travel from contact to the body, and the brake's
     /// deceleration with the motors off: reversing is capped at the speed
@@ -50,7 +52,7 @@ impl Default for SafetyConfig {
             stop_decel_mps2: 0.6,
             field_margin_m: 0.15,
             field_side_m: 0.10,
-            seen_keep_s: 60.0,
+            seen_keep_s: 600.0,
             rear_bumper_travel_m: 0.05,
             brake_decel_mps2: 2.0,
             brake_reaction_ms: 10,

@@ -8,11 +8,12 @@
 //! seen occupied since: the rear protection asks this map, and refuses to
 //! reverse into space that was never seen or was seen too long ago.
 //!
-//! The grid is a torus of `SIZE` x `SIZE` cells: a cell is found at its
-//! world index modulo the size and remembers that index, so a cell of a
-//! place far away is never mistaken for one near (it reads unknown). The
-//! map covers any warehouse; it remembers about `SIZE` cells around the
-//! vehicle, which is more than the laser's range in every direction.
+//! The grid is a torus of `SIZE` x `SIZE` cells (51.2 m square at 0.1 m):
+//! a cell is found at its world index modulo the size and remembers that
+//! index, so a cell of a place far away is never mistaken for one near (it
+//! reads unknown). The map covers any warehouse; it remembers the last
+//! 51.2 m square the truck looked at, more than the laser's range in every
+//! direction.
 //!
 //! Range codes: a range of 0 is the URG's "nothing returned within its
 //! range" and marks the ray free to the range limit; the other error codes
@@ -20,7 +21,7 @@
 
 use shared::geometry::Pose2;
 
-const BITS: usize = 8;
+const BITS: usize = 9;
 const SIZE: usize = 1 << BITS;
 const MASK: i64 = SIZE as i64 - 1;
 
