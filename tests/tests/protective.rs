@@ -93,7 +93,9 @@ impl Watch {
             }
             assert!(
                 Instant::now() < deadline,
-                "{what}: not within {secs} s\n{}",
+                "{what}: not within {secs} s; truth {:?}; action {:?}\n{}",
+                self.last_truth,
+                self.last_status,
                 t.logs()
             );
             std::thread::sleep(Duration::from_millis(5));
@@ -252,8 +254,9 @@ fn a_frozen_or_killed_laser_stops_every_moving_mode_and_it_goes_on_after() {
     drop(commander);
 }
 
-/// A map like the warehouse with the truck starting at (5, 3) facing east
-/// and a box 2.8 m behind it, which the laser (looking ahead) cannot see.
+/// A map like the warehouse with the truck starting at (5.5, 4.5) facing east
+/// and a box 3.3 m behind it, which the laser (looking ahead) cannot see;
+/// out of the circle the rear sweeps when the truck turns on the spot.
 fn box_behind_map(t: &TestMesh) -> std::path::PathBuf {
     let map = std::fs::read_to_string(repo_root().join("config/maps/warehouse.toml")).unwrap();
     let start = map.lines().find(|l| l.starts_with("start =")).unwrap();
@@ -261,11 +264,11 @@ fn box_behind_map(t: &TestMesh) -> std::path::PathBuf {
     let map = map
         .replace(
             start,
-            r#"start = { name = "aisle", x_m = 5.0, y_m = 3.0, theta_rad = 0.0 }"#,
+            r#"start = { name = "aisle", x_m = 5.5, y_m = 4.5, theta_rad = 0.0 }"#,
         )
         .replace(
             column,
-            &format!("{column}\n  {{ x_m = 2.2, y_m = 3.0, r_m = 0.3 }},"),
+            &format!("{column}\n  {{ x_m = 2.2, y_m = 4.5, r_m = 0.3 }},"),
         );
     let file = t.dir.join("map.toml");
     std::fs::write(&file, map).unwrap();
@@ -291,7 +294,7 @@ fn reversing_is_refused_into_the_unseen_and_stops_before_what_was_seen() {
     });
     let back = |seq: u64, x: f64| {
         command(seq, ActionMode::Configuration, |c| {
-            (c.goal_x_m, c.goal_y_m, c.goal_theta_rad) = (x, 3.0, 0.0);
+            (c.goal_x_m, c.goal_y_m, c.goal_theta_rad) = (x, 4.5, 0.0);
             c.direction = direction::BACKWARD;
             c.v_max_mps = 0.8;
         })
@@ -330,10 +333,10 @@ fn reversing_is_refused_into_the_unseen_and_stops_before_what_was_seen() {
         w.truth().v_mps.abs() < 1e-3
     });
     let s = w.truth();
-    let gap = (s.x_m - cfg.geometry.rear_m) - (2.2 + 0.3);
     eprintln!(
-        "protective: reversing toward a box seen before: stopped {gap:.2} m short of it (clearance {:.2} m), at most {fastest:.2} m/s (cap {:.2})",
+        "protective: reversing toward a box seen before: stopped {:.2} m from it (the body's clearance), after {:.2} m, at most {fastest:.2} m/s (cap {:.2})",
         s.clearance_m,
+        turned.x_m - s.x_m,
         cfg.safety.reverse_max_mps()
     );
     assert_eq!(s.collisions, 0);
