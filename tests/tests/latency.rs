@@ -80,6 +80,20 @@ fn a_short_run_reports_every_case() {
     let loss = &mesh["command_loss_to_zero_setpoints"];
     let ms = loss["p50_ns"].as_f64().unwrap() / 1e6;
     assert!((90.0..400.0).contains(&ms), "{loss}");
+    // The protective stop: each input stale once, the truck at a standstill
+    // after its deadline and within the ramp (0.8 m/s at 0.6 m/s^2: 1.3 s).
+    let protective = mesh["protective"].as_array().unwrap();
+    let inputs: Vec<_> = protective.iter().map(|c| c["input"].as_str().unwrap()).collect();
+    assert_eq!(inputs, ["pose", "scan", "vehicle", "command"], "{protective:?}");
+    for c in protective {
+        let f = &c["last_fresh_to_standstill"];
+        assert_eq!(f["samples"], 1, "{c}");
+        let ms = f["p50_ns"].as_f64().unwrap() / 1e6;
+        let deadline = c["deadline_ms"].as_f64().unwrap();
+        // The PLC's own watchdog (200 ms) may stop it sooner than a deadline.
+        assert!((150.0..deadline + 2500.0).contains(&ms), "{c}");
+        assert!(c["metres_after_stale_max"].as_f64().unwrap() < 1.2, "{c}");
+    }
     let left: Vec<_> = std::fs::read_dir("/dev/shm")
         .unwrap()
         .flatten()

@@ -5,14 +5,14 @@
 //! them to [`ActionCore`] and publishes the command on
 //! reflexive/motor_command, stamped with the newest input it used.
 //!
-//! Safety decisions (DESIGN.md section 3):
-//! * No pose fix within control.pose_deadline_ms, an invalid fix, or no
-//!   action command: zero speed. A stale pose is never dead-reckoned past
-//!   its deadline, however good the odometry looks.
-//! * Collision avoidance with no scan within control.scan_deadline_ms: zero
-//!   speed (it would be blind).
+//! Safety decisions (docs/safety.md, [`crate::protective`]):
+//! * In every moving mode, a pose, scan, vehicle state or command past its
+//!   deadline ramps the truck to a standstill (a stale pose is never
+//!   dead-reckoned past its deadline, however good the odometry looks); so
+//!   do the protective field ahead and the rear protection. No command, or
+//!   no fix yet: zero speed.
 //! * Between fixes the pose is propagated with the PLC's measured speed and
-//!   steering angle through (1)-(3).
+//!   steering angle through (1)-(3), while that speed is fresh.
 //!
 //! Latency: a new pose is acted on when it arrives, not at the next period
 //! (the WaitSet also wakes on resource/pose); the step then uses the time

@@ -1,6 +1,6 @@
 //! What the bridge writes to the PLC, decided from the newest motor command:
 //! zero whenever the command is older than its deadline, clamped to the
-//! vehicle's limits, NaN or infinite values refused and counted (DESIGN.md §3).
+//! vehicle's limits, NaN or infinite values refused and counted (docs/safety.md).
 
 use shared::config::Limits;
 use shared::msg::{CommandMode, MotorCommand};

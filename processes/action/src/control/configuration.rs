@@ -249,7 +249,7 @@ pub fn printed_backward(n: &NavVars, g: &Gains, l: f64) -> (f64, f64) {
     (v, -d)
 }
 
-/// Eq. (13) and the sign-corrected (14) of DESIGN.md section 5, closed form
+/// Eq. (13) and the sign-corrected (14) of docs/design.md (control laws), closed form
 /// (valid for cos(alpha) < 0), with phi - pi wrapped.
 pub fn corrected_backward(n: &NavVars, g: &Gains, l: f64) -> (f64, f64) {
     let (k1, k2) = (g.k_v1(), g.k_v2());

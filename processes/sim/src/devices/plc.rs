@@ -1,5 +1,5 @@
 //! PLC emulator: a Modbus RTU slave (unit 1) on a pseudo-terminal serving the
-//! register map of DESIGN.md §4. The PLC's logic (watchdog, latches, the PD
+//! register map of docs/design.md (Devices). The PLC's logic (watchdog, latches, the PD
 //! loops) runs in the physics loop; this thread only moves frames. A frame with
 //! a bad CRC gets no answer, as in Modbus RTU.
 
