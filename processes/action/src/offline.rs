@@ -203,8 +203,14 @@ pub struct Summary {
     pub collided: bool,
     /// Configuration control: forward/backward switches (automatic direction).
     pub direction_switches: u32,
-    /// reached / timeout / blocked (avoid: no admissible descent for 5 s).
+    /// reached / timeout / blocked (avoid: the law reported a stall; the
+    /// FSM's TO replans at once, so the run ends there).
     pub stop_reason: String,
+    /// Length of the path driven by O_b (true state).
+    pub path_length_m: f64,
+    /// Blocked runs: from the last time the vehicle moved (true speed above
+    /// 1 cm/s) to the law's report.
+    pub blocked_after_rest_s: Option<f64>,
 }
 
 /// One control step of a run.
@@ -344,7 +350,6 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
     let mut memory = ObstacleMemory::new(OBSTACLE_MEMORY_S);
     let mut trajectory = Vec::new();
     let mut reached_at: Option<f64> = None;
-    let mut blocked_since: Option<f64> = None;
     let mut stop_reason = "timeout".to_string();
     let mut settle_until: Option<u64> = None;
     let mut prev_v_true: Option<f64> = None;
@@ -354,6 +359,10 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
     let mut max_xtrack: f64 = 0.0;
     let mut collided = false;
     let mut switches = 0u32;
+    let mut path_length = 0.0;
+    let mut last_xy = (setup.from.x, setup.from.y);
+    let mut last_moving_s = 0.0;
+    let mut blocked_after_rest: Option<f64> = None;
     let nf_truth = NavigationFunction {
         goal: setup.to,
         obstacles: &setup.obstacles,
@@ -496,15 +505,18 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
                 // Let the vehicle come to rest before measuring the final error.
                 settle_until = Some(t_us + 1_500_000);
             }
-            if blocked {
-                let since = *blocked_since.get_or_insert(t_s);
-                if t_s - since > 5.0 && reached_at.is_none() {
-                    stop_reason = "blocked".into();
-                    settle_until = Some(t_us + 1_000_000);
-                    reached_at = Some(f64::NAN);
+            if reached_at.is_none() {
+                path_length += (s.x_m - last_xy.0).hypot(s.y_m - last_xy.1);
+                last_xy = (s.x_m, s.y_m);
+                if s.v_mps.abs() > 0.01 {
+                    last_moving_s = t_s;
                 }
-            } else {
-                blocked_since = None;
+            }
+            if blocked && reached_at.is_none() {
+                stop_reason = "blocked".into();
+                settle_until = Some(t_us + 1_000_000);
+                reached_at = Some(t_s);
+                blocked_after_rest = Some(t_s - last_moving_s);
             }
         }
         if settle_until.is_some_and(|u| t_us >= u) || t_us >= end_us {
@@ -532,6 +544,8 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
         collided,
         direction_switches: switches,
         stop_reason,
+        path_length_m: path_length,
+        blocked_after_rest_s: blocked_after_rest,
     };
     Ok(Run {
         summary,

@@ -1,39 +1,55 @@
-//! Collision avoidance (16) over random obstacle layouts that have a free
-//! path: V never increases (beyond numerical tolerance) along the kinematics,
-//! the vehicle's disk never enters an obstacle disk, and the share of layouts
-//! in which the via point is reached is reported (a stop short of it is a
-//! local minimum, which the FSM's timeout turns into a replan). Run with
-//! --nocapture for the statistics.
+//! Collision avoidance closed-loop against the vehicle model (the PLC's lag,
+//! NAV200 noise and rates, scans ray-cast with range noise), over random
+//! obstacle layouts that may or may not leave a way:
+//!
+//! * 200 random layouts (README's benchmark): a via point 6-9 m ahead, 1-4
+//!   disks, the first on or near the straight line, nothing else imposed;
+//! * 40 rings: the via point inside a ring of disks with a gap of 1-4
+//!   missing disks, so about half of them have no way in.
+//!
+//! Whether a way exists is decided geometrically ([`way_exists`]): a path on
+//! a 5 cm grid for the vehicle's disk grown by the barrier's margin (the
+//! clearance the law promises to keep). Asserted: no collision in any
+//! layout; the via point reached in >= 90 % of the layouts with a way; every
+//! layout without a way reported blocked within STALL_S of the vehicle's
+//! last motion. The full sets run in release as ignored tests:
+//!
+//!     cargo test --release -p forkmesh-action --test collision_avoidance -- --ignored --nocapture
+//!
+//! `cargo test` (debug) runs a seeded subset of each.
 
 mod common;
 
-use action::control::avoidance::relevant_obstacles;
-use action::control::{CollisionAvoidance, ControlParams, NavigationFunction, Obstacle, Pose2};
+use action::control::avoidance::STALL_S;
+use action::control::{ControlParams, Obstacle, Pose2};
 use action::offline::{LawKind, ObstacleSource, run};
 use rand::{Rng, SeedableRng, rngs::StdRng};
-use shared::geometry::wrap;
-use shared::model::kinematics;
 
 const LAYOUTS: usize = 200;
+const RINGS: usize = 40;
 
 #[derive(Debug, Clone)]
 struct Layout {
     from: Pose2,
     to: Pose2,
     obstacles: Vec<Obstacle>,
+    /// A way exists for the disk (O_b, r + avoid_margin_m).
+    way: bool,
 }
 
-/// Is there a path for the vehicle's disk (O_b, r) from start to goal?
-/// Breadth-first search on a 5 cm grid over the free configuration space.
-fn free_path(l: &Layout, r: f64) -> bool {
+/// Is there a path for a disk of radius `r` from start to goal? Breadth-
+/// first search over the grid's cells whose centres are free, 5 cm cells,
+/// 4 m around the start and the goal (the law's own view).
+fn way_exists(from: Pose2, to: Pose2, obstacles: &[Obstacle], r: f64) -> bool {
     let h = 0.05;
-    let (x0, x1, y0, y1) = (-3.0, l.to.x + 3.0, -5.0, 5.0);
-    let (nx, ny) = (((x1 - x0) / h) as usize, ((y1 - y0) / h) as usize);
+    let (x0, x1) = (from.x.min(to.x) - 4.0, from.x.max(to.x) + 4.0);
+    let (y0, y1) = (from.y.min(to.y) - 4.0, from.y.max(to.y) + 4.0);
+    let (nx, ny) = (((x1 - x0) / h) as usize + 1, ((y1 - y0) / h) as usize + 1);
     let free = |i: usize, j: usize| {
         let (x, y) = (x0 + i as f64 * h, y0 + j as f64 * h);
-        l.obstacles
+        obstacles
             .iter()
-            .all(|o| (x - o.x_m).hypot(y - o.y_m) > r + o.r_m + 0.05)
+            .all(|o| (x - o.x_m).hypot(y - o.y_m) > r + o.r_m)
     };
     let cell = |x: f64, y: f64| {
         (
@@ -41,7 +57,10 @@ fn free_path(l: &Layout, r: f64) -> bool {
             ((y - y0) / h).round() as usize,
         )
     };
-    let (s, g) = (cell(l.from.x, l.from.y), cell(l.to.x, l.to.y));
+    let (s, g) = (cell(from.x, from.y), cell(to.x, to.y));
+    if !free(s.0, s.1) || !free(g.0, g.1) {
+        return false;
+    }
     let mut seen = vec![false; nx * ny];
     let mut queue = std::collections::VecDeque::from([s]);
     seen[s.1 * nx + s.0] = true;
@@ -64,24 +83,34 @@ fn free_path(l: &Layout, r: f64) -> bool {
     false
 }
 
-/// Random layouts: a via point 6-9 m ahead, 1-4 disks, the first one on or
-/// near the straight line (so that OB is set), start and goal clear of them,
-/// and a free path.
-fn layouts(p: &ControlParams) -> Vec<Layout> {
+fn layout(p: &ControlParams, from: Pose2, to: Pose2, obstacles: Vec<Obstacle>) -> Layout {
+    let way = way_exists(from, to, &obstacles, p.radius_m + p.avoid_margin_m);
+    Layout {
+        from,
+        to,
+        obstacles,
+        way,
+    }
+}
+
+/// README's random layouts: a via point 6-9 m ahead, 1-4 disks, the first
+/// on or near the straight line (so that OB is set), start and goal clear of
+/// them by 0.3 m beyond r + r_i. Whether a way exists is left to chance.
+fn random_layouts(p: &ControlParams, n: usize) -> Vec<Layout> {
     let mut rng = StdRng::seed_from_u64(2024);
     let mut out = Vec::new();
-    while out.len() < LAYOUTS {
+    while out.len() < n {
         let to = Pose2::new(
             rng.random_range(6.0..9.0),
             rng.random_range(-1.0..1.0),
             rng.random_range(-0.5..0.5),
         );
         let from = Pose2::new(0.0, 0.0, rng.random_range(-0.4..0.4));
-        let n = rng.random_range(1..=4);
+        let k = rng.random_range(1..=4);
         let mut obstacles = Vec::new();
-        for k in 0..n {
+        for i in 0..k {
             let r_m = rng.random_range(0.15..0.5);
-            let (x_m, y_m) = if k == 0 {
+            let (x_m, y_m) = if i == 0 {
                 let x = rng.random_range(2.5..to.x - 2.5);
                 (x, to.y * x / to.x + rng.random_range(-0.6..0.6))
             } else {
@@ -92,138 +121,275 @@ fn layouts(p: &ControlParams) -> Vec<Layout> {
             };
             obstacles.push(Obstacle { x_m, y_m, r_m });
         }
-        let l = Layout {
-            from,
-            to,
-            obstacles,
-        };
-        let clear = |x: f64, y: f64, m: f64| {
-            l.obstacles
+        let clear = |x: f64, y: f64| {
+            obstacles
                 .iter()
-                .all(|o| (x - o.x_m).hypot(y - o.y_m) > p.radius_m + o.r_m + m)
+                .all(|o| (x - o.x_m).hypot(y - o.y_m) > p.radius_m + o.r_m + 0.3)
         };
-        if clear(from.x, from.y, 0.3) && clear(to.x, to.y, 0.3) && free_path(&l, p.radius_m) {
-            out.push(l);
+        if clear(from.x, from.y) && clear(to.x, to.y) {
+            out.push(layout(p, from, to, obstacles));
         }
     }
     out
 }
 
-/// The law against the pure kinematics (1)-(3): exact pose, the set-points
-/// applied at once and held for the control period, V of the true disks the
-/// law takes into account in that period ([`relevant_obstacles`]) checked
-/// every millisecond; clearance against every disk.
-#[test]
-fn along_the_kinematics_v_never_increases() {
-    let cfg = common::config();
-    let p = ControlParams::from_config(&cfg).unwrap();
-    let mut worst_increase: f64 = f64::NEG_INFINITY;
-    let mut reached = 0;
-    let mut min_clear = f64::INFINITY;
-    let substeps = (p.period_s / 1e-3).round() as usize;
-    for l in layouts(&p) {
-        let mut law = CollisionAvoidance::new(l.to);
-        let mut s = l.from;
-        let mut steer = 0.0;
-        for _ in 0..(60.0 / p.period_s) as usize {
-            let relevant = relevant_obstacles(&p, s, l.to, &l.obstacles);
-            let nf = NavigationFunction {
-                goal: l.to,
-                obstacles: &relevant,
-                radius_m: p.radius_m,
-                kappa: p.kappa,
-            };
-            let mut v_prev = nf.value(s).unwrap();
-            let o = law.step(&p, s, Some(steer), &l.obstacles, p.period_s);
-            if o.reached {
-                reached += 1;
-                break;
-            }
-            steer = o.command.steer_rad;
-            for _ in 0..substeps {
-                let (dx, dy, dth) = kinematics(s.theta, o.command.v_mps, steer, p.wheelbase_m);
-                s = Pose2::new(s.x + dx * 1e-3, s.y + dy * 1e-3, wrap(s.theta + dth * 1e-3));
-                let v = nf.value(s).expect("the vehicle entered an obstacle disk");
-                worst_increase = worst_increase.max(v - v_prev);
-                v_prev = v;
-                for ob in &l.obstacles {
-                    min_clear =
-                        min_clear.min((s.x - ob.x_m).hypot(s.y - ob.y_m) - p.radius_m - ob.r_m);
-                }
-            }
-        }
-    }
-    println!(
-        "collision avoidance, kinematics, {LAYOUTS} layouts: worst V increase per ms {worst_increase:.2e}, \
-         min clearance {min_clear:.3} m, via point reached in {reached} ({:.0} %)",
-        100.0 * reached as f64 / LAYOUTS as f64
-    );
-    assert!(min_clear > 0.0);
-    assert!(worst_increase <= 1e-9, "V increased by {worst_increase:e}");
+/// The via point inside a ring of 12 disks (r_i 0.45 m, 2 m from it,
+/// overlapping once inflated) with 1-4 consecutive disks missing at a random
+/// bearing: a gap of 1 or 2 leaves no way in for the vehicle, 3 or 4 do.
+fn ring_layouts(p: &ControlParams, n: usize) -> Vec<Layout> {
+    let mut rng = StdRng::seed_from_u64(77);
+    (0..n)
+        .map(|_| {
+            let to = Pose2::new(rng.random_range(7.0..9.0), rng.random_range(-1.0..1.0), 0.0);
+            let from = Pose2::new(0.0, 0.0, rng.random_range(-0.4..0.4));
+            let gap = rng.random_range(1..=4usize);
+            let first = rng.random_range(0..12usize);
+            let obstacles = (0..12)
+                .filter(|k| (k + 12 - first) % 12 >= gap)
+                .map(|k| {
+                    let a = k as f64 * std::f64::consts::TAU / 12.0;
+                    Obstacle {
+                        x_m: to.x + 2.0 * a.cos(),
+                        y_m: to.y + 2.0 * a.sin(),
+                        r_m: 0.45,
+                    }
+                })
+                .collect();
+            layout(p, from, to, obstacles)
+        })
+        .collect()
 }
 
-fn closed_loop(source: ObstacleSource) {
+#[derive(Debug, Default)]
+struct Stats {
+    layouts: usize,
+    with_way: usize,
+    reached_with_way: usize,
+    reached: usize,
+    collisions: Vec<String>,
+    not_reached_with_way: Vec<String>,
+    /// Layouts without a way that did not end blocked, or late.
+    missed_dead_ends: Vec<String>,
+    dead_end_detect_s: Vec<f64>,
+    times: Vec<f64>,
+    lengths: Vec<f64>,
+    per_metre: Vec<f64>,
+    min_clear: f64,
+}
+
+fn median(v: &[f64]) -> f64 {
+    common::median_max(v).0
+}
+
+fn bench(layouts: &[Layout], source: ObstacleSource) -> Stats {
     let cfg = common::config();
     let p = ControlParams::from_config(&cfg).unwrap();
-    let mut reached = 0;
-    let mut by_count = [(0usize, 0usize); 5];
-    let mut collisions = Vec::new();
-    let mut worst_increase: f64 = 0.0;
-    let mut min_clear = f64::INFINITY;
-    let mut times = Vec::new();
-    for (i, l) in layouts(&p).into_iter().enumerate() {
+    let mut st = Stats {
+        min_clear: f64::INFINITY,
+        ..Default::default()
+    };
+    for (i, l) in layouts.iter().enumerate() {
         let mut s = common::setup(LawKind::Avoid, l.from, l.to, common::seed_base() + i as u64);
         s.obstacles = l.obstacles.clone();
         s.obstacles_from = source;
         s.duration_s = 90.0;
-        let r = run(&cfg, &s).expect("run");
-        let sum = r.summary;
-        let k = l.obstacles.len().min(4);
-        by_count[k].1 += 1;
-        if sum.reached {
-            reached += 1;
-            by_count[k].0 += 1;
-            times.push(sum.time_s);
-        }
+        let sum = run(&cfg, &s).expect("run").summary;
+        st.layouts += 1;
+        st.with_way += l.way as usize;
+        st.reached += sum.reached as usize;
+        st.min_clear = st
+            .min_clear
+            .min(sum.min_clearance_m.unwrap_or(f64::INFINITY));
         if sum.collided {
-            collisions.push(format!("layout {i}: {l:?}: {sum}"));
+            st.collisions.push(format!("layout {i}: {l:?}: {sum}"));
         }
-        if let Some(v) = sum.max_v_increase {
-            worst_increase = worst_increase.max(v);
+        if l.way {
+            if sum.reached {
+                st.reached_with_way += 1;
+                st.times.push(sum.time_s);
+                st.lengths.push(sum.path_length_m);
+                let straight = (l.to.x - l.from.x).hypot(l.to.y - l.from.y);
+                st.per_metre.push(sum.time_s / straight);
+            } else {
+                st.not_reached_with_way
+                    .push(format!("layout {i}: {l:?}: {sum}"));
+            }
+        } else {
+            match sum.blocked_after_rest_s {
+                Some(d) if d <= STALL_S + 2.0 * p.period_s => st.dead_end_detect_s.push(d),
+                _ => st
+                    .missed_dead_ends
+                    .push(format!("layout {i}: {l:?}: {sum}")),
+            }
         }
-        min_clear = min_clear.min(sum.min_clearance_m.unwrap_or(f64::INFINITY));
     }
-    let (tm, tx) = common::median_max(&times);
     println!(
-        "collision avoidance, vehicle model, obstacles from {source:?}, {LAYOUTS} layouts: via point reached in {reached} \
-         ({:.0} %), time median {tm:.1} s worst {tx:.1} s, min clearance {min_clear:.3} m, worst V increase between \
-         control steps {worst_increase:.2e}, collisions {}",
-        100.0 * reached as f64 / LAYOUTS as f64,
-        collisions.len()
+        "collision avoidance, obstacles from {source:?}, {} layouts ({} with a way): reached {} of {} with a way \
+         ({:.1} %), {} of all ({:.1} %); collisions {}; min clearance {:.3} m; time median {:.1} s, {:.2} s per metre \
+         of straight line; path length median {:.1} m; without a way: {} blocked within {STALL_S} s of the last motion \
+         (median {:.2} s), {} not",
+        st.layouts,
+        st.with_way,
+        st.reached_with_way,
+        st.with_way,
+        100.0 * st.reached_with_way as f64 / st.with_way.max(1) as f64,
+        st.reached,
+        100.0 * st.reached as f64 / st.layouts.max(1) as f64,
+        st.collisions.len(),
+        st.min_clear,
+        median(&st.times),
+        median(&st.per_metre),
+        median(&st.lengths),
+        st.dead_end_detect_s.len(),
+        median(&st.dead_end_detect_s),
+        st.missed_dead_ends.len(),
     );
-    for (k, (hit, n)) in by_count.iter().enumerate().skip(1) {
-        println!("  {k} obstacle(s): {hit} of {n} reached");
+    for s in st.not_reached_with_way.iter().chain(&st.missed_dead_ends) {
+        println!("  {s}");
     }
-    assert!(collisions.is_empty(), "{}", collisions.join("\n"));
-    // With the PLC's lag, the hold between control steps and the pose noise V
-    // can rise a little between steps (the kinematic test above shows the
-    // law itself never lets it); a law that climbed V (a sign error) would
-    // show increases of order 1e-2.
+    st
+}
+
+/// The figures the README reports; `min_rate` of the layouts with a way reached.
+fn check(st: &Stats, min_rate: f64) {
+    assert!(st.collisions.is_empty(), "{}", st.collisions.join("\n"));
+    assert!(st.min_clear > 0.0);
+    let rate = st.reached_with_way as f64 / st.with_way.max(1) as f64;
     assert!(
-        worst_increase < 1e-3,
-        "V increased by {worst_increase:e} between control steps"
+        rate >= min_rate,
+        "reached {} of {} layouts with a way",
+        st.reached_with_way,
+        st.with_way
     );
-    // Performance floor of the current law on these layouts (see the report
-    // printed above): a regression that stops it reaching any fails here.
-    assert!(reached >= LAYOUTS / 25, "only {reached} layouts reached");
+    assert!(
+        st.missed_dead_ends.is_empty(),
+        "dead ends not reported blocked within {STALL_S} s:\n{}",
+        st.missed_dead_ends.join("\n")
+    );
+}
+
+fn params() -> ControlParams {
+    ControlParams::from_config(&common::config()).unwrap()
+}
+
+/// The layouts of the debug run: every 10th random layout, every 4th ring.
+fn subset(l: Vec<Layout>, every: usize) -> Vec<Layout> {
+    l.into_iter().step_by(every).collect()
 }
 
 #[test]
-fn with_the_true_disks_no_layout_is_entered() {
-    closed_loop(ObstacleSource::Truth);
+fn random_layouts_true_disks_subset() {
+    check(
+        &bench(
+            &subset(random_layouts(&params(), LAYOUTS), 10),
+            ObstacleSource::Truth,
+        ),
+        0.9,
+    );
 }
 
 #[test]
-fn with_scanned_obstacles_no_layout_is_entered() {
-    closed_loop(ObstacleSource::Scan);
+fn random_layouts_scanned_subset() {
+    check(
+        &bench(
+            &subset(random_layouts(&params(), LAYOUTS), 10),
+            ObstacleSource::Scan,
+        ),
+        0.9,
+    );
+}
+
+#[test]
+fn rings_true_disks_subset() {
+    let l = subset(ring_layouts(&params(), RINGS), 4);
+    assert!(l.iter().any(|l| l.way) && l.iter().any(|l| !l.way));
+    check(&bench(&l, ObstacleSource::Truth), 0.9);
+}
+
+#[test]
+fn rings_scanned_subset() {
+    check(
+        &bench(
+            &subset(ring_layouts(&params(), RINGS), 4),
+            ObstacleSource::Scan,
+        ),
+        0.9,
+    );
+}
+
+#[test]
+#[ignore = "release benchmark: cargo test --release ... -- --ignored"]
+fn random_layouts_true_disks() {
+    check(
+        &bench(&random_layouts(&params(), LAYOUTS), ObstacleSource::Truth),
+        0.9,
+    );
+}
+
+#[test]
+#[ignore = "release benchmark: cargo test --release ... -- --ignored"]
+fn random_layouts_scanned() {
+    check(
+        &bench(&random_layouts(&params(), LAYOUTS), ObstacleSource::Scan),
+        0.9,
+    );
+}
+
+#[test]
+#[ignore = "release benchmark: cargo test --release ... -- --ignored"]
+fn rings_true_disks() {
+    check(
+        &bench(&ring_layouts(&params(), RINGS), ObstacleSource::Truth),
+        0.9,
+    );
+}
+
+#[test]
+#[ignore = "release benchmark: cargo test --release ... -- --ignored"]
+fn rings_scanned() {
+    check(
+        &bench(&ring_layouts(&params(), RINGS), ObstacleSource::Scan),
+        0.9,
+    );
+}
+
+/// README's example and the two-disk example of the issue, both obstacle
+/// sources: reached, no collision.
+#[test]
+fn the_readme_examples_are_reached() {
+    let mut cfg = common::config();
+    cfg.control.kappa = 8.0;
+    let disks = [
+        Obstacle {
+            x_m: 4.0,
+            y_m: 0.2,
+            r_m: 0.5,
+        },
+        Obstacle {
+            x_m: 6.0,
+            y_m: -0.6,
+            r_m: 0.4,
+        },
+    ];
+    for n in [1, 2] {
+        for source in [ObstacleSource::Truth, ObstacleSource::Scan] {
+            let mut s = common::setup(
+                LawKind::Avoid,
+                Pose2::new(0.0, 0.0, 0.0),
+                Pose2::new(8.0, 0.5, 0.0),
+                cfg.sim.seed,
+            );
+            s.obstacles = disks[..n].to_vec();
+            s.obstacles_from = source;
+            let sum = run(&cfg, &s).unwrap().summary;
+            println!(
+                "{n} disk(s), {source:?}: {sum}, path {:.1} m",
+                sum.path_length_m
+            );
+            assert!(
+                sum.reached && !sum.collided,
+                "{n} disk(s), {source:?}: {sum}"
+            );
+        }
+    }
 }

@@ -1,6 +1,8 @@
-//! Collision avoidance: the navigation function (16) as printed and a
-//! descent law derived for it (the printed law (17)-(25) is incomplete: z,
-//! k_rho, k_{v,d} and k_alpha are never defined and (23) lacks parentheses).
+//! Collision avoidance: the navigation function (16) as printed, and a law
+//! that goes round obstacles on the way by tracking the descent direction of
+//! (16)'s attractive term, measured in free space, as a reference heading.
+//! (The printed law (17)-(25) is incomplete: z, k_rho, k_{v,d} and k_alpha
+//! are never defined and (23) lacks parentheses.)
 //!
 //! # The navigation function, eq. (16)
 //!
@@ -8,117 +10,107 @@
 //!   G = prod gamma_i,  gamma_i = rho_i^2 - (r + r_i)^2,  B = prod beta_i^2,
 //!   beta_i = atan2(y_i - y, x_i - x) - theta.
 //!
-//! V is undefined inside an obstacle disk (some gamma_i <= 0): there the law
-//! stops. Empty products are 1.
+//! [`NavigationFunction`] evaluates it as printed (in logarithms, so that a
+//! large kappa neither under- nor overflows); the law reports it on
+//! action/status but no longer descends it.
 //!
-//! # Derivation of the law
+//! # Why a descent of (16) stalls
 //!
-//! Along (1)-(3), with u = v cos(delta) and w = -(v / l) sin(delta),
+//! The previous law descended V over the admissible (v, delta) and never let
+//! it rise. A truck moves along its heading only: dV/dt = v (a cos(delta) -
+//! b sin(delta)) with a, b from the gradient of V. In front of an obstacle
+//! on the way the attraction (through rho) points into the barrier (gamma_i)
+//! and turning away raises the heading terms (alpha^2 + phi^2 grow as the
+//! truck turns off the bearing to the goal, B as it turns toward another
+//! obstacle), so no admissible motion descends and the law stood still 1.5-
+//! 2.5 m before a disk on the way. That is Brockett's condition at work (no
+//! smooth time-invariant feedback stabilises a nonholonomic vehicle to a
+//! point), and overlapping inflated disks add true minima of (16) between
+//! them: the world is no longer a sphere world.
 //!
-//!   dV/dt = V_s u + V_theta w = v (a cos(delta) - b sin(delta)) =: v g(delta),
+//! # The law: tracking the free-space descent direction
 //!
-//! where V_s = V_x cos(theta) + V_y sin(theta) is the derivative along the
-//! heading, a = V_s and b = V_theta / l. Both come in closed form from (8)-(10)
-//! and from d(gamma_i)/ds = -2 rho_i cos(beta_i), d(beta_i)/ds = sin(beta_i) / rho_i,
-//! d(beta_i)/dtheta = -1 ([`NavigationFunction::gradient`]). With
-//! r = (G + B) / q^kappa, (16) is V = 1/2 (1 + r)^(-1/kappa), a strictly
-//! increasing function of Phi = -ln(r) = kappa ln(q) - ln(G + B): a and b are
-//! taken from Phi, which has the sign of dV everywhere and a usable scale
-//! (V itself is within 1e-30 of 1/2 far from the goal for large kappa).
+//! The attractive terms of (16), rho^2 + alpha^2, are taken in the world the
+//! vehicle can drive in ([`super::geodesic`]): rho becomes D, the length of
+//! the shortest way to the via point for the vehicle's disk (cost raised
+//! near obstacles so that the way keeps clearance), and alpha the angle e
+//! from the heading to D's descent direction theta_d. In the open they are
+//! (16)'s own rho and alpha. D has no critical point other than the via
+//! point, is infinite exactly where no way exists, and overlapping disks or
+//! a wall seen as a row of disks are one wall to it. With u = v cos(delta)
+//! the speed of O_b along its heading, (1)-(3) give
 //!
-//! With sign s = +1 (forward) or -1 (reversing):
+//!   dD/dt = -u |grad D| cos(e),  |grad D| = 1 / F >= 1 (F the way's speed).
 //!
-//! 1. Speed for a steering set-point d: the steering sweeps the interval
-//!    between the measured angle and d during the next period. Forward needs
-//!    g < 0 on all of it, reversing g > 0; with g_w the worst g there (the
-//!    largest forward, the smallest reversing), |v| = v_nom |g_w| / R if the
-//!    sign is right, else 0; R = |(a, b)|, v_nom = clamp(k_v1 rho, v_min, v_max)
-//!    (reversing at most 0.3 m/s). Then dV/dt = v g <= 0 for every steering
-//!    angle the vehicle passes through: an identity, not a tuning outcome.
-//! 2. Barrier (3) caps |v|; below the drive's dead band v_min a speed is
-//!    raised to v_min (a positive time scaling) where the barrier allows it,
-//!    else set to 0.
-//! 3. Barrier: (16) alone does not keep the vehicle out of the disks (V = 1/2
-//!    on gamma_i = 0 only when also heading at an obstacle, beta_j = 0). With
-//!    gamma_i' = -2 rho_i cos(beta_i) u and u = v cos(delta), the cap
-//!    s cos(delta) cos(beta_i) |v| <= lambda gamma~_i / (2 rho_i),
-//!    gamma~_i = rho_i^2 - (r + r_i + m)^2 (cos(delta) the largest over the
-//!    sweep) gives gamma~_i' >= -lambda gamma~_i, so gamma~_i stays positive.
-//!    Capping |v| keeps dV/dt <= 0. lambda <= accel_max / v_max keeps the
-//!    cap's own rate of decrease (lambda |v|) within the deceleration the
-//!    vehicle has; the margin m absorbs the PLC's lag and the pose noise.
-//! 4. Target: over (s, d) in {+1, -1} x [-delta_max, delta_max] (27 angles and
-//!    the unconstrained steepest descent argmin g), the one with the fastest
-//!    guaranteed descent |g_w| |v| as if the wheel were already there:
-//!    steepest descent over the admissible (v, delta) set, barrier included
-//!    (turning harder lowers cos(delta) and raises the cap). Reversing counts
-//!    half, and a reversal once begun lasts REVERSE_MIN_M of wheel travel;
-//!    the target is kept while it scores 2/3 of the best. The wheel turns
-//!    toward the target at the rate limit and the speed of step 1 is zero
-//!    while the sweep still crosses non-descending angles: the vehicle
-//!    stands and steers. These are multi-point turns: near a head-on
-//!    obstacle, forward motion into it is barred by the barrier, and backing
-//!    up while turning away descends V.
-//! 5. Sample and hold: the set-point is held for a control period, and near
-//!    the goal the gradient of Phi turns within millimetres; a command that
-//!    no longer descends at the pose it leads to after one period is replaced
-//!    by a stop. (The closed-loop test along the kinematics finds no increase
-//!    of V at 1 ms resolution.)
-//! 6. Speed reductions are applied at once (a stop in progress is never
-//!    rate-limited); increases obey accel_max; a change of sign passes
-//!    through a zero command.
-//! 7. Stagnation: Phi falling by less than STAGNATION_PHI over STAGNATION_S
-//!    is a local minimum of V (or a dither at a saddle under noise): stop and
-//!    report blocked; the FSM's timeout replans (paper section 4.7).
+//! 1. Sign of motion s (forward +1, reversing -1): forward while
+//!    |e| < REVERSE_ON_RAD; reversing from there until |e| < REVERSE_OFF_RAD
+//!    (after REVERSE_MIN_M of wheel travel); also reversing, for a back-off,
+//!    when the barrier bars forward motion with the wheel at its set-point
+//!    and does not bar the reverse one.
+//! 2. Steering: delta = -s atan(l c), c = max(K_CURV, K_NEAR / rho) e,
+//!    clamped to the steering limit: path curvature c toward theta_d
+//!    whichever way the truck moves, so that e decays over about
+//!    1 / K_CURV = 0.5 m of travel at any speed, and near the via point the
+//!    turn rate K_NEAR K_APPROACH e outpaces the bearing's 1 / rho growth
+//!    (at full lock O_b turns on a 0.34 m radius).
+//! 3. Speed: |v| = v_nom max(s cos(e), C_TURN) f_wheel (a back-off at
+//!    v_nom), v_nom = min(K_APPROACH rho, v_max) (reversing at most
+//!    REVERSE_MAX_MPS), f_wheel falling from 1 to 0 as the wheel is 0.15 to
+//!    0.65 rad from its set-point (stand and steer); then capped by the
+//!    barrier and raised to the drive's dead band v_min where the barrier
+//!    allows.
 //!
-//! Reversing is blind (the LRF sees +-120 degrees ahead): the caller feeds
-//! the remembered obstacles out of view ([`super::ObstacleMemory`]), and the
-//! reversing speed is limited.
+//! What it guarantees:
+//! * No collision. The barrier caps |v| so that gamma~_i = rho_i^2 -
+//!   (r + r_i + m)^2 obeys gamma~_i' >= -lambda gamma~_i for every obstacle
+//!   given: gamma_i' = -2 rho_i cos(beta_i) v cos(delta), so the cap
+//!   s cos(delta) cos(beta_i) |v| <= lambda gamma~_i / (2 rho_i), with
+//!   cos(delta) the largest over the wheel's sweep in the next period,
+//!   keeps gamma~_i positive: O_b stays more than r + r_i + m from every
+//!   centre, the disk (O_b, r) outside r_i + m, at every step that starts
+//!   so. lambda <= accel_max / v_max keeps the cap followable; m absorbs the
+//!   PLC's lag and the pose noise.
+//! * D does not rise while the truck goes the way of the descent
+//!   (s cos(e) >= 0 gives dD/dt <= 0). It rises in two bounded cases: a
+//!   forward turn with pi/2 < |e| < REVERSE_ON_RAD, where |v| = C_TURN v_nom
+//!   and O_b travels R_min |de| (R_min = l / tan(delta_max) = 0.34 m) until
+//!   e is back under pi/2, so D rises by at most |grad D| R_min
+//!   (REVERSE_ON_RAD - pi/2) sin(REVERSE_ON_RAD - pi/2), about 3 cm in the
+//!   open; and a back-off, at most REVERSE_MAX_M of travel. V of (16) itself
+//!   is not monotone: its heading terms alpha^2 + phi^2 and B rise while the
+//!   truck turns to theta_d (the rise is bounded: V <= 1/2, and at a fixed
+//!   position V only moves between its values for alpha^2 + phi^2 = 0 and
+//!   2 pi^2).
+//! * Convergence. D is finite and decreasing along the way it measures, its
+//!   only minimum is the via point, and while the truck descends, D falls at
+//!   |u| |grad D| |cos(e)| with e decaying over distance, so the truck
+//!   follows a way of decreasing D to the via point wherever one exists.
+//!   The exceptions have measure zero: the ridges where two ways round an
+//!   obstacle tie (D is not differentiable there; the law takes the lower
+//!   neighbouring node, so the truck leaves a ridge at once rather than
+//!   creeping along it as along a saddle's stable manifold of (16)), and
+//!   ways too narrow for the truck's turning radius or the barrier's margin,
+//!   which the stall detector reports.
+//! * Dead ends. D infinite at the vehicle (no way in what is known) is
+//!   reported blocked at once. Otherwise progress is a new record low of D
+//!   (by STALL_D_M, the record pose re-evaluated with the current
+//!   obstacles) or the heading error shrinking by STALL_TURN_RAD while the
+//!   truck turns to theta_d; STALL_S without either, or STALL_MANOEUVRE_S
+//!   without a record, stops the truck and reports blocked. A true dead end
+//!   costs at most 2 s, and the FSM's TO replans at once.
 //!
-//! Limits of (16) that bound what any descent law can do with it: the
-//! repulsion of obstacle i, d ln(gamma_i), only beats the attraction
-//! kappa d ln(q) within about rho / (2 kappa) of its disk, so a small kappa
-//! repels early but lets distant obstacles stall the vehicle far from the
-//! goal, a large one lets it close in head-on before turning; and B = prod
-//! beta_i^2 keeps obstacle boundaries from being a level set of V (they are
-//! not a maximum), which leaves local minima beside obstacles.
+//! Reversing is blind (the LRF sees +-120 degrees ahead). The law assumes
+//! that the obstacles it is given include the remembered ones out of view
+//! ([`super::ObstacleMemory`]) and that the disk (O_b, r) covers what backs
+//! into them; it limits reversing to REVERSE_MAX_MPS and a back-off to
+//! REVERSE_MAX_M of travel. Refusing to reverse into space never seen is
+//! the action process's rear protection.
 
+use super::geodesic::Geodesic;
 use super::nav::{NavVars, RHO_SINGULAR_M};
 use super::{Command, ControlParams, Limiter, Pose2, finite, pose_finite};
 use serde::Serialize;
 use shared::geometry::wrap;
-use shared::model::kinematics;
-
-/// Obstacles farther than this (beyond r + r_i) from both the vehicle and
-/// the straight line to the goal are left out of (16).
-pub const RELEVANT_M: f64 = 1.0;
-
-/// The obstacles the law puts into (16): those near the vehicle or near the
-/// straight way to the goal. Every disk enters G and B as a factor, so the
-/// walls of an aisle (rows of disks to the laser, metres to the side) flatten
-/// V along the aisle into local minima that have nothing to do with the
-/// obstacle in the way: with them, a box beside the way of a 7 m aisle
-/// stalled the descent in every layout tried; without them it is passed.
-/// The set changes as the vehicle moves, as the scan's set always does
-/// (obstacles come into range and view); between changes dV/dt <= 0 holds as
-/// derived, and the barrier guards every disk near the vehicle.
-pub fn relevant_obstacles(
-    p: &ControlParams,
-    pose: Pose2,
-    goal: Pose2,
-    obstacles: &[Obstacle],
-) -> Vec<Obstacle> {
-    let way = [pose.x, pose.y, goal.x, goal.y];
-    obstacles
-        .iter()
-        .filter(|o| {
-            let reach = p.radius_m + o.r_m + RELEVANT_M;
-            (o.x_m - pose.x).hypot(o.y_m - pose.y) < reach
-                || shared::geometry::point_segment(o.x_m, o.y_m, &way) < reach
-        })
-        .copied()
-        .collect()
-}
 
 /// An obstacle disk (x_i, y_i, r_i).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -261,23 +253,6 @@ impl NavigationFunction<'_> {
     }
 }
 
-/// What one step of collision avoidance decided.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct AvoidOutput {
-    pub command: Command,
-    /// Eq. (16) at the estimated pose with the obstacles used (None: undefined).
-    pub v_value: Option<f64>,
-    /// The via point is within via_tolerance_m (VP).
-    pub reached: bool,
-    /// Stopped with the via point not reached: no admissible descent
-    /// (local minimum), or inside an obstacle disk.
-    pub blocked: bool,
-    /// The barrier capped the speed.
-    pub barrier_active: bool,
-    pub distance_m: f64,
-    pub invalid_input: bool,
-}
-
 /// ln(1 + e^x) without overflow.
 fn softplus(x: f64) -> f64 {
     if x > 30.0 {
@@ -297,57 +272,102 @@ fn logistic(x: f64) -> f64 {
     }
 }
 
-/// g(delta) = a cos(delta) - b sin(delta).
-fn g_of(a: f64, b: f64, d: f64) -> f64 {
-    a * d.cos() - b * d.sin()
+/// D and its descent heading at `pose`. Where the straight way to the via
+/// point keeps the full clearance of the way's cost band, D is rho and its
+/// descent the bearing: taken exactly (the grid's gradient is a cell's
+/// worth off near the goal).
+fn way_left(
+    p: &ControlParams,
+    g: &Geodesic,
+    obstacles: &[Obstacle],
+    pose: Pose2,
+    goal: Pose2,
+) -> (f64, Option<f64>) {
+    let seg = [pose.x, pose.y, goal.x, goal.y];
+    let open = obstacles.iter().all(|o| {
+        !finite(&[o.x_m, o.y_m, o.r_m])
+            || shared::geometry::point_segment(o.x_m, o.y_m, &seg)
+                > p.radius_m + o.r_m + p.avoid_margin_m + super::geodesic::SOFT_BAND_M
+    });
+    if open {
+        let rho = (goal.x - pose.x).hypot(goal.y - pose.y);
+        (rho, Some((goal.y - pose.y).atan2(goal.x - pose.x)))
+    } else {
+        (g.distance(pose.x, pose.y), g.descent(pose.x, pose.y))
+    }
 }
 
-/// (argmin, max) of g over [lo, hi] (|lo|, |hi| < pi/2).
-fn g_extremes(a: f64, b: f64, lo: f64, hi: f64) -> (f64, f64) {
-    let psi = b.atan2(a);
-    let d_min = wrap(std::f64::consts::PI - psi);
-    let d_max = wrap(-psi);
-    let arg_min = if (lo..=hi).contains(&d_min) {
-        d_min
-    } else if g_of(a, b, lo) <= g_of(a, b, hi) {
-        lo
-    } else {
-        hi
-    };
-    let max = if (lo..=hi).contains(&d_max) {
-        a.hypot(b)
-    } else {
-        g_of(a, b, lo).max(g_of(a, b, hi))
-    };
-    (arg_min, max)
+/// Is the via point inside the circle the truck turns on at full lock on
+/// its side (by more than the via tolerance)? No forward arc gets there;
+/// backing up while turning toward it does.
+fn inside_turn(p: &ControlParams, pose: Pose2, goal: Pose2) -> bool {
+    let r_min = p.wheelbase_m / p.steer_max_rad.tan().max(1e-6);
+    let (gx, gy) = pose.to_local(goal.x, goal.y);
+    let side = if gy >= 0.0 { 1.0 } else { -1.0 };
+    gx.hypot(gy - side * r_min) < r_min - p.via_tolerance_m
 }
 
-/// Steering targets tried per step over [-delta_max, delta_max].
-const TARGETS: usize = 27;
+/// What one step of collision avoidance decided.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AvoidOutput {
+    pub command: Command,
+    /// Eq. (16) at the estimated pose with the obstacles used (None: undefined).
+    pub v_value: Option<f64>,
+    /// The via point is within via_tolerance_m (VP).
+    pub reached: bool,
+    /// Stopped with the via point not reached: no progress for STALL_S
+    /// (a dead end, a minimum of the potential), or inside an obstacle disk.
+    pub blocked: bool,
+    /// The barrier capped the speed.
+    pub barrier_active: bool,
+    /// Driving backwards (a reversal toward the reference heading, or a back-off).
+    pub reversing: bool,
+    pub distance_m: f64,
+    pub invalid_input: bool,
+}
+
+/// Path curvature per radian of heading error (1/m): e decays over ~0.5 m.
+pub const K_CURV: f64 = 2.0;
+/// Speed toward the via point: min(K_APPROACH rho, v_max) (1/s). A via point
+/// is passed through, not parked at: full speed until 0.8 m before it.
+pub const K_APPROACH: f64 = 1.0;
+/// Speed factor while turning with the descent direction behind the wheel's
+/// direction of travel: enough for the turn to go on (Psi may rise, see the
+/// module docs).
+pub const C_TURN: f64 = 0.75;
+/// A reversal starts when the descent direction is this far from the heading.
+pub const REVERSE_ON_RAD: f64 = 1.92; // 110 deg
+/// ... and ends once it is within this (and REVERSE_MIN_M was driven).
+pub const REVERSE_OFF_RAD: f64 = 1.40; // 80 deg
 /// Reversing speed limit: the LRF does not see behind the vehicle, so a
 /// reversal only backs into space it came through (and the remembered
 /// obstacles), slowly.
 pub const REVERSE_MAX_MPS: f64 = 0.3;
-/// A reversal lasts at least this far (wheel travel; at full lock about 30
-/// degrees of rotation) before forward driving resumes: no chattering
-/// between the two at a local minimum of the forward motions.
-pub const REVERSE_MIN_M: f64 = 0.6;
+/// A reversal lasts at least this far (wheel travel): no chattering between
+/// the two directions.
+pub const REVERSE_MIN_M: f64 = 0.3;
+/// A reversal ends after this far (wheel travel): it is blind.
+pub const REVERSE_MAX_M: f64 = 1.5;
+/// The wheel this far (rad) from its set-point or more: full speed...
+const WHEEL_FREE_RAD: f64 = 0.15;
+/// ... down to zero this much farther.
+const WHEEL_BAND_RAD: f64 = 0.5;
 
-/// Stagnation: Phi decreasing by less than this over STAGNATION_S seconds of
-/// driving is a local minimum of V (or a dither around a saddle under pose
-/// noise): the law stops and reports blocked, for the FSM to replan.
-pub const STAGNATION_PHI: f64 = 0.05;
-pub const STAGNATION_S: f64 = 8.0;
-
-/// One steering candidate: its speed and how fast V descends with it.
-#[derive(Debug, Clone, Copy)]
-struct Candidate {
-    /// Speed magnitude before the dead-band rule, barrier-capped, >= 0.
-    speed: f64,
-    capped: bool,
-    /// A lower bound of -dV/dt (in Phi's scale) over the steering sweep, >= 0.
-    descent: f64,
-}
+/// Stall detection (see the module docs): no new record of the way left,
+/// W = D + W_TURN_M |e|, for STALL_S (STALL_MANOEUVRE_S during a back-off)
+/// is a stall.
+pub const STALL_S: f64 = 2.0;
+pub const STALL_MANOEUVRE_S: f64 = 8.0;
+/// A new record of W must be this much lower.
+pub const STALL_W_M: f64 = 0.05;
+/// Weight of the heading error in W: twice the travel a turn at full lock
+/// needs (R_min = l / tan(delta_max) = 0.34 m per radian), so that turning
+/// toward theta_d lowers W even while D rises (dW = -ds (cos(e) + 2) at
+/// full lock).
+pub const W_TURN_M: f64 = 0.7;
+/// The grid of D is rebuilt when an obstacle moved or changed by more than
+/// this (scan noise moves a disk by millimetres each scan).
+pub const REBUILD_TOL_M: f64 = 0.05;
 
 #[derive(Debug, Clone)]
 pub struct CollisionAvoidance {
@@ -355,83 +375,33 @@ pub struct CollisionAvoidance {
     reached: bool,
     /// +1 forward, -1 reversing.
     sign: f64,
-    /// The steering angle the law is turning the wheel to.
-    target: f64,
+    /// Wheel travel since the current reversal began.
     reversed_m: f64,
-    /// Phi at the start of the current stagnation window, and its age.
-    window_phi: f64,
-    window_s: f64,
-    /// Phi when stagnation stopped the vehicle.
+    /// The reversal is a back-off (forward barred), not a turn toward theta_d.
+    backing_off: bool,
+    /// Time since the start of the episode.
+    t_s: f64,
+    /// The pose with the lowest W so far, and when it was set.
+    record: Option<(Pose2, f64)>,
+    /// D when a stall stopped the vehicle (released when D at the pose
+    /// falls below it: the world changed).
     stalled_at: Option<f64>,
+    geodesic: Option<Geodesic>,
     limiter: Limiter,
 }
 
 impl CollisionAvoidance {
-    /// Speed and descent for driving with sign `s` and steering set-point
-    /// `d`: the steering sweeps from `measured` to `d` during the next
-    /// period, so the guaranteed descent uses the worst g on that interval
-    /// (g+ = max g forward, g- = min g reversing) and the barrier the
-    /// largest cos(delta).
-    #[allow(clippy::too_many_arguments)]
-    fn candidate(
-        p: &ControlParams,
-        pose: Pose2,
-        (a, b, r): (f64, f64, f64),
-        v_nom: f64,
-        s: f64,
-        measured: f64,
-        d: f64,
-        obstacles: &[Obstacle],
-    ) -> Candidate {
-        let (lo, hi) = (measured.min(d), measured.max(d));
-        let (_, g_max) = g_extremes(a, b, lo, hi);
-        let (_, g_min_neg) = g_extremes(-a, -b, lo, hi);
-        // dV/dt = v g: forward needs every g < 0, reversing every g > 0.
-        let worst = if s > 0.0 { -g_max } else { -g_min_neg };
-        let mut speed = if worst > 0.0 { v_nom * worst / r } else { 0.0 };
-        let cos_d = if lo <= 0.0 && hi >= 0.0 {
-            1.0
-        } else {
-            lo.abs().min(hi.abs()).cos()
-        };
-        let mut cap = f64::INFINITY;
-        for o in obstacles {
-            let (dx, dy) = (o.x_m - pose.x, o.y_m - pose.y);
-            let rho_i = dx.hypot(dy);
-            // gamma_i' = -2 rho_i cos(beta_i) v cos(delta): closing when > 0 here.
-            let c = s * (dy.atan2(dx) - pose.theta).cos() * cos_d;
-            if c > 0.0 {
-                let rr = p.radius_m + o.r_m + p.avoid_margin_m;
-                cap = cap.min(
-                    (p.avoid_lambda_per_s * (rho_i * rho_i - rr * rr) / (2.0 * rho_i * c)).max(0.0),
-                );
-            }
-        }
-        let capped = cap < speed;
-        speed = speed.min(cap);
-        // What will be executed: below the dead band the vehicle would not
-        // move at all; it is raised to v_min (a positive time scaling) if
-        // the barrier allows, else it stops.
-        if speed > 0.0 && speed < p.v_min_mps {
-            speed = if cap >= p.v_min_mps { p.v_min_mps } else { 0.0 };
-        }
-        Candidate {
-            speed,
-            capped,
-            descent: worst.max(0.0) * speed,
-        }
-    }
-
     pub fn new(goal: Pose2) -> Self {
         Self {
             goal,
             reached: false,
             sign: 1.0,
-            target: 0.0,
             reversed_m: 0.0,
-            window_phi: f64::INFINITY,
-            window_s: 0.0,
+            backing_off: false,
+            t_s: 0.0,
+            record: None,
             stalled_at: None,
+            geodesic: None,
             limiter: Limiter::new(),
         }
     }
@@ -441,20 +411,16 @@ impl CollisionAvoidance {
     }
 
     pub fn set_goal(&mut self, goal: Pose2) {
-        self.goal = goal;
-        self.reached = false;
-        self.sign = 1.0;
-        self.target = 0.0;
-        self.reversed_m = 0.0;
-        self.window_phi = f64::INFINITY;
-        self.window_s = 0.0;
-        self.stalled_at = None;
+        let limiter = self.limiter.clone();
+        *self = Self::new(goal);
+        self.limiter = limiter;
     }
 
     pub fn limiter_mut(&mut self) -> &mut Limiter {
         &mut self.limiter
     }
 
+    /// Eq. (16) as printed for this goal.
     pub fn navigation_function<'a>(
         &self,
         p: &ControlParams,
@@ -468,6 +434,66 @@ impl CollisionAvoidance {
         }
     }
 
+    /// The free-space distance the law steers by, as of the last step.
+    pub fn geodesic(&self) -> Option<&Geodesic> {
+        self.geodesic.as_ref()
+    }
+
+    /// The largest |v| the barrier allows for driving with sign `s` while
+    /// cos(delta) is at most `cos_d`, over every obstacle given.
+    fn barrier_cap(
+        p: &ControlParams,
+        pose: Pose2,
+        s: f64,
+        cos_d: f64,
+        obstacles: &[Obstacle],
+    ) -> f64 {
+        let mut cap = f64::INFINITY;
+        for o in obstacles {
+            let (dx, dy) = (o.x_m - pose.x, o.y_m - pose.y);
+            let d = dx.hypot(dy);
+            // gamma_i' = -2 rho_i cos(beta_i) v cos(delta): closing when c > 0.
+            let c = s * (dy.atan2(dx) - pose.theta).cos() * cos_d;
+            if c > 0.0 {
+                let rr = p.radius_m + o.r_m + p.avoid_margin_m;
+                cap = cap.min((p.avoid_lambda_per_s * (d * d - rr * rr) / (2.0 * d * c)).max(0.0));
+            }
+        }
+        cap
+    }
+
+    /// Stall bookkeeping; true when the truck has not got on (module docs).
+    fn stalled(
+        &mut self,
+        p: &ControlParams,
+        g: &Geodesic,
+        obstacles: &[Obstacle],
+        pose: Pose2,
+        (d, e): (f64, f64),
+        dt: f64,
+    ) -> bool {
+        self.t_s += dt;
+        let t = self.t_s;
+        let goal = self.goal;
+        let w_of = |d: f64, e: f64| d + W_TURN_M * e.abs();
+        let record_w = self.record.map_or(f64::INFINITY, |(r, _)| {
+            let (dr, hr) = way_left(p, g, obstacles, r, goal);
+            w_of(dr, hr.map_or(0.0, |h| wrap(h - r.theta)))
+        });
+        // Near the via point the truck is slow: a record is relative to D.
+        let step = STALL_W_M * d.clamp(0.1, 1.0);
+        if w_of(d, e) < record_w - step || self.record.is_none() {
+            self.record = Some((pose, t));
+        }
+        let since = self.record.map_or(0.0, |(_, t0)| t - t0);
+        let allowed = if self.backing_off && self.sign < 0.0 {
+            STALL_MANOEUVRE_S
+        } else {
+            STALL_S
+        };
+        since > allowed
+    }
+
     /// One step. `measured_steer`: the PLC's steering angle (resource/vehicle),
     /// else the previous set-point is assumed reached.
     pub fn step(
@@ -478,8 +504,6 @@ impl CollisionAvoidance {
         obstacles: &[Obstacle],
         dt: f64,
     ) -> AvoidOutput {
-        let relevant = relevant_obstacles(p, pose, self.goal, obstacles);
-        let obstacles = relevant.as_slice();
         let dt = if dt.is_finite() && dt > 0.0 {
             dt
         } else {
@@ -491,6 +515,7 @@ impl CollisionAvoidance {
             reached: self.reached,
             blocked: false,
             barrier_active: false,
+            reversing: false,
             distance_m: f64::NAN,
             invalid_input: false,
         };
@@ -505,49 +530,72 @@ impl CollisionAvoidance {
             self.reached = true;
         }
         out.reached = self.reached;
-        let nf = self.navigation_function(p, obstacles);
-        let grad = nf.gradient(pose);
-        out.v_value = grad.map(|g| g.v);
+        out.v_value = self.navigation_function(p, obstacles).value(pose);
         if self.reached {
             out.command = self.limiter.stop(p, dt);
             return out;
         }
-        let Some(grad) = grad else {
+        let (at, to) = ((pose.x, pose.y), (self.goal.x, self.goal.y));
+        if !self
+            .geodesic
+            .as_ref()
+            .is_some_and(|g| g.fits(to, at, obstacles, REBUILD_TOL_M))
+        {
+            self.geodesic = Some(Geodesic::build(
+                to,
+                at,
+                obstacles,
+                p.radius_m,
+                p.avoid_margin_m,
+            ));
+        }
+        let Some(g) = self.geodesic.take() else {
+            out.command = self.limiter.stop(p, dt);
+            return out;
+        };
+        out = self.steer(p, pose, measured_steer, obstacles, dt, &g, out);
+        self.geodesic = Some(g);
+        out
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn steer(
+        &mut self,
+        p: &ControlParams,
+        pose: Pose2,
+        measured_steer: Option<f64>,
+        obstacles: &[Obstacle],
+        dt: f64,
+        g: &Geodesic,
+        mut out: AvoidOutput,
+    ) -> AvoidOutput {
+        let inside = obstacles.iter().any(|o| {
+            finite(&[o.x_m, o.y_m, o.r_m])
+                && (o.x_m - pose.x).hypot(o.y_m - pose.y) <= p.radius_m + o.r_m
+        });
+        let (d, theta_d) = way_left(p, g, obstacles, pose, self.goal);
+        let rho = out.distance_m;
+        let (false, Some(theta_d)) = (inside || !d.is_finite(), theta_d) else {
+            // Inside an obstacle disk, or no way to the via point in what is
+            // known: a dead end now.
             out.blocked = true;
             out.command = self.limiter.stop(p, dt);
             return out;
         };
-        // Stagnation (see STAGNATION_PHI); released when Phi has dropped
-        // since (the obstacles changed), or by a new goal.
-        let phi = grad.log_v;
+        let e = wrap(theta_d - pose.theta);
+        // A stall stays reported until the world changes under it.
         if let Some(at) = self.stalled_at {
-            if phi < at - STAGNATION_PHI {
+            if d < at - STALL_W_M {
                 self.stalled_at = None;
-                self.window_phi = phi;
-                self.window_s = 0.0;
+                self.record = None;
             } else {
                 out.blocked = true;
                 out.command = self.limiter.stop(p, dt);
                 return out;
             }
         }
-        if phi < self.window_phi - STAGNATION_PHI {
-            self.window_phi = phi;
-            self.window_s = 0.0;
-        } else {
-            self.window_s += dt;
-            if self.window_s > STAGNATION_S {
-                self.stalled_at = Some(phi);
-                out.blocked = true;
-                out.command = self.limiter.stop(p, dt);
-                return out;
-            }
-        }
-        // Directions from Phi (same sign as dV, usable scale).
-        let a = grad.log_ds;
-        let b = grad.log_dtheta / p.wheelbase_m;
-        let r = a.hypot(b);
-        if r.is_nan() || r <= 1e-12 {
+        if self.stalled(p, g, obstacles, pose, (d, e), dt) {
+            self.stalled_at = Some(d);
             out.blocked = true;
             out.command = self.limiter.stop(p, dt);
             return out;
@@ -557,99 +605,84 @@ impl CollisionAvoidance {
             .filter(|s| s.is_finite())
             .unwrap_or(prev.steer_rad)
             .clamp(-p.steer_max_rad, p.steer_max_rad);
-        let window = self.limiter.steer_window(p, dt);
-        let v_fwd = (p.gains.k_v1() * n.rho).clamp(p.v_min_mps, p.v_max_mps);
-        let v_rev = v_fwd.min(REVERSE_MAX_MPS);
-        let abr = (a, b, r);
-        let nominal = |sg: f64| if sg > 0.0 { v_fwd } else { v_rev };
-        // 1. Target: the (sign, steering) anywhere in the admissible set with
-        // the fastest descent -g v, v capped by the barrier, as if the wheel
-        // were already there. Reversing counts half (the LRF looks forward),
-        // except to finish a reversal of REVERSE_MIN_M. Hysteresis: the
-        // current target is kept while it scores at least 2/3 of the best.
+        // A speed limit below the dead band (a slow action) must not panic a
+        // clamp: the limit wins.
+        let v_top = p.v_max_mps.max(0.0);
+        let v_nom = (K_APPROACH * rho).max(p.v_min_mps).min(v_top);
+        // K_CURV e, or near the via point the arc through it (pure pursuit:
+        // curvature 2 sin(e) / rho), whichever turns harder.
+        let pursuit = 2.0 * e.sin() / rho.max(RHO_SINGULAR_M);
+        let curv = if pursuit.abs() > (K_CURV * e).abs() {
+            pursuit
+        } else {
+            K_CURV * e
+        };
+        let steer_for =
+            |s: f64| (-s * (p.wheelbase_m * curv).atan()).clamp(-p.steer_max_rad, p.steer_max_rad);
+        let cap_for = |s: f64| Self::barrier_cap(p, pose, s, steer_for(s).cos(), obstacles);
+        // 1. Direction.
         if self.sign < 0.0 {
             self.reversed_m += prev.v_mps.abs() * dt;
-        }
-        let finishing = self.sign < 0.0 && self.reversed_m < REVERSE_MIN_M;
-        let weight = |sg: f64| if sg < 0.0 && !finishing { 0.5 } else { 1.0 };
-        let mut best = (0.0, self.sign, self.target);
-        for sg in [1.0, -1.0] {
-            let (aa, bb) = if sg > 0.0 { (a, b) } else { (-a, -b) };
-            let (d_star, _) = g_extremes(aa, bb, -p.steer_max_rad, p.steer_max_rad);
-            for k in 0..=TARGETS {
-                let d = if k == TARGETS {
-                    d_star
-                } else {
-                    -p.steer_max_rad + 2.0 * p.steer_max_rad * k as f64 / (TARGETS - 1) as f64
-                };
-                let c = Self::candidate(p, pose, abr, nominal(sg), sg, d, d, obstacles);
-                let score = c.descent * weight(sg);
-                if score > best.0 {
-                    best = (score, sg, d);
-                }
+            let turned =
+                !self.backing_off && e.abs() < REVERSE_OFF_RAD && !inside_turn(p, pose, self.goal);
+            let backed = self.backing_off && cap_for(1.0) >= 2.0 * p.v_min_mps;
+            if (self.reversed_m >= REVERSE_MIN_M && (turned || backed))
+                || self.reversed_m >= REVERSE_MAX_M
+                || cap_for(-1.0) < p.v_min_mps
+            {
+                self.sign = 1.0;
             }
-        }
-        let current = Self::candidate(
-            p,
-            pose,
-            abr,
-            nominal(self.sign),
-            self.sign,
-            self.target,
-            self.target,
-            obstacles,
-        );
-        let current_score = current.descent * weight(self.sign);
-        let keep = if finishing {
-            current_score > 0.0
         } else {
-            current_score > 0.0 && current_score >= 2.0 / 3.0 * best.0
-        };
-        if !keep {
-            if best.1 != self.sign {
+            let wheel_there = (measured - steer_for(1.0)).abs() <= WHEEL_FREE_RAD;
+            let barred = cap_for(1.0) < p.v_min_mps && wheel_there;
+            if cap_for(-1.0) >= p.v_min_mps
+                && (e.abs() > REVERSE_ON_RAD || barred || inside_turn(p, pose, self.goal))
+            {
+                self.sign = -1.0;
                 self.reversed_m = 0.0;
+                self.backing_off = e.abs() <= REVERSE_ON_RAD;
             }
-            self.sign = best.1;
-            self.target = best.2;
         }
-        // 2. Steering toward the target at the rate limit; 3. the speed the
-        // sweep from the measured angle to the new set-point allows (zero
-        // while the wheel is still where the motion would not descend: the
-        // vehicle stands and steers).
-        let steer = self.target.clamp(window.0, window.1);
-        let c = Self::candidate(
-            p,
-            pose,
-            abr,
-            nominal(self.sign),
-            self.sign,
-            measured,
-            steer,
-            obstacles,
-        );
-        out.barrier_active = c.capped;
-        out.blocked = best.0 <= 0.0;
-        let mut speed = if out.blocked { 0.0 } else { c.speed };
+        let s = self.sign;
+        out.reversing = s < 0.0;
+        // 2. Steering toward the reference heading, at the rate limit.
+        let target = steer_for(s);
+        let window = self.limiter.steer_window(p, dt);
+        let steer = target.clamp(window.0, window.1.max(window.0));
+        // 3. Speed.
+        let nominal = if s > 0.0 {
+            v_nom
+        } else {
+            v_nom.min(REVERSE_MAX_MPS)
+        };
+        let align = if self.backing_off && s < 0.0 {
+            1.0
+        } else {
+            (s * e.cos()).max(C_TURN)
+        };
+        let wheel = (1.0 - ((measured - target).abs() - WHEEL_FREE_RAD).max(0.0) / WHEEL_BAND_RAD)
+            .clamp(0.0, 1.0);
+        let mut speed = nominal * align * wheel;
+        let (lo, hi) = (measured.min(steer), measured.max(steer));
+        let cos_d = if lo <= 0.0 && hi >= 0.0 {
+            1.0
+        } else {
+            lo.abs().min(hi.abs()).cos()
+        };
+        let cap = Self::barrier_cap(p, pose, s, cos_d, obstacles);
+        out.barrier_active = cap < speed;
+        speed = speed.min(cap);
+        if speed > 0.0 && speed < p.v_min_mps {
+            speed = if cap >= p.v_min_mps && p.v_min_mps <= v_top {
+                p.v_min_mps
+            } else {
+                0.0
+            };
+        }
         if !speed.is_finite() {
             speed = 0.0;
         }
-        // The set-point is held for a period: it must still descend where the
-        // vehicle will be at its end (near the goal the gradient of Phi turns
-        // within millimetres, and a speed raised to the dead band's floor
-        // would otherwise climb V for the rest of the period).
-        if speed > 0.0 {
-            let v = self.sign * speed;
-            let (dx, dy, dth) = kinematics(pose.theta, v, steer, p.wheelbase_m);
-            let end = Pose2::new(pose.x + dx * dt, pose.y + dy * dt, pose.theta + dth * dt);
-            let descends = nf.gradient(end).is_some_and(|g| {
-                let ge = g.log_ds * steer.cos() - g.log_dtheta / p.wheelbase_m * steer.sin();
-                v * ge < 0.0
-            });
-            if !descends {
-                speed = 0.0;
-            }
-        }
-        let v = self.sign * speed;
+        let v = s * speed.min(v_top);
         out.command = if v * prev.v_mps < 0.0 {
             self.limiter.reset(Command {
                 v_mps: 0.0,
@@ -823,32 +856,78 @@ mod tests {
         assert!(nf.value(Pose2::new(8.0, 0.5, 0.3)).unwrap() < 1e-12);
     }
 
-    /// The commanded (v, delta) never increases V along the kinematics, for
-    /// random poses and obstacle sets: dV/dt <= 0 by construction.
+    fn random_case(rng: &mut rand::rngs::StdRng) -> (Pose2, Vec<Obstacle>, Pose2) {
+        use rand::Rng;
+        let goal = Pose2::new(
+            rng.random_range(-5.0..5.0),
+            rng.random_range(-5.0..5.0),
+            rng.random_range(-3.0..3.0),
+        );
+        let obs: Vec<Obstacle> = (0..rng.random_range(0..6))
+            .map(|_| Obstacle {
+                x_m: rng.random_range(-5.0..5.0),
+                y_m: rng.random_range(-5.0..5.0),
+                r_m: rng.random_range(0.1..0.6),
+            })
+            .collect();
+        let pose = Pose2::new(
+            rng.random_range(-5.0..5.0),
+            rng.random_range(-5.0..5.0),
+            rng.random_range(-3.0..3.0),
+        );
+        (goal, obs, pose)
+    }
+
+    /// Any input gives a finite command inside the limits, also a speed
+    /// limit below the drive's dead band (a clamp with min > max panicked).
     #[test]
-    fn command_never_ascends() {
+    fn any_input_gives_a_bounded_command() {
+        use rand::{Rng, SeedableRng, rngs::StdRng};
+        let mut rng = StdRng::seed_from_u64(11);
+        for k in 0..3000 {
+            let mut p = params();
+            if k % 3 == 0 {
+                p.v_max_mps = rng.random_range(0.0..0.1);
+            }
+            let (goal, mut obs, pose) = random_case(&mut rng);
+            if k % 7 == 0 {
+                obs.push(Obstacle {
+                    x_m: f64::NAN,
+                    y_m: 0.0,
+                    r_m: 0.3,
+                });
+            }
+            let mut ca = CollisionAvoidance::new(goal);
+            let steer0 = rng.random_range(-p.steer_max_rad..p.steer_max_rad);
+            ca.limiter_mut().reset(Command {
+                v_mps: rng.random_range(-0.3..0.8),
+                steer_rad: steer0,
+            });
+            let dt = [p.period_s, f64::NAN, 0.0, 1e-4][k % 4];
+            for _ in 0..5 {
+                let o = ca.step(&p, pose, Some(steer0), &obs, dt);
+                assert!(o.command.is_finite());
+                assert!(o.command.v_mps.abs() <= p.v_max_mps.max(0.0) + 1e-12);
+                assert!(o.command.steer_rad.abs() <= p.steer_max_rad + 1e-12);
+            }
+        }
+        let p = params();
+        let mut ca = CollisionAvoidance::new(Pose2::new(f64::NAN, 0.0, 0.0));
+        let o = ca.step(&p, Pose2::default(), None, &[], p.period_s);
+        assert!(o.invalid_input && o.command.v_mps == 0.0);
+    }
+
+    /// Along the commanded motion D does not rise while the truck goes the
+    /// way of the descent (s cos(e) >= 0), and the barrier holds for every
+    /// obstacle: gamma~_i' >= -lambda gamma~_i over the wheel's sweep.
+    #[test]
+    fn the_command_descends_d_and_respects_the_barrier() {
         use rand::{Rng, SeedableRng, rngs::StdRng};
         let p = params();
         let mut rng = StdRng::seed_from_u64(3);
-        let mut moved = 0;
-        for _ in 0..3000 {
-            let goal = Pose2::new(
-                rng.random_range(-5.0..5.0),
-                rng.random_range(-5.0..5.0),
-                rng.random_range(-3.0..3.0),
-            );
-            let obs: Vec<Obstacle> = (0..rng.random_range(0..5))
-                .map(|_| Obstacle {
-                    x_m: rng.random_range(-5.0..5.0),
-                    y_m: rng.random_range(-5.0..5.0),
-                    r_m: rng.random_range(0.1..0.6),
-                })
-                .collect();
-            let pose = Pose2::new(
-                rng.random_range(-5.0..5.0),
-                rng.random_range(-5.0..5.0),
-                rng.random_range(-3.0..3.0),
-            );
+        let (mut moved, mut checked) = (0, 0);
+        for _ in 0..1500 {
+            let (goal, obs, pose) = random_case(&mut rng);
             let mut ca = CollisionAvoidance::new(goal);
             let steer0 = rng.random_range(-p.steer_max_rad..p.steer_max_rad);
             ca.limiter_mut().reset(Command {
@@ -856,32 +935,110 @@ mod tests {
                 steer_rad: steer0,
             });
             let o = ca.step(&p, pose, Some(steer0), &obs, p.period_s);
-            assert!(o.command.is_finite() && o.command.v_mps.abs() <= p.v_max_mps);
-            assert!(o.command.steer_rad.abs() <= p.steer_max_rad + 1e-12);
-            // The law's own V: of the obstacles it takes into account.
-            let obs = relevant_obstacles(&p, pose, goal, &obs);
-            let nf = ca.navigation_function(&p, &obs);
-            if let Some(g) = nf.gradient(pose) {
-                let (a, b) = (g.ds, g.dtheta / p.wheelbase_m);
-                // Phi's derivatives have the sign of V's.
-                assert!(
-                    g.ds * g.log_ds >= 0.0 && g.dtheta * g.log_dtheta >= 0.0,
-                    "{g:?}"
-                );
-                // Every steering angle between the measured one and the set-point.
-                for k in 0..=10 {
-                    let d = steer0 + (o.command.steer_rad - steer0) * k as f64 / 10.0;
-                    let vdot = o.command.v_mps * (a * d.cos() - b * d.sin());
-                    assert!(vdot <= 1e-15, "dV/dt = {vdot} at {pose:?}");
+            let v = o.command.v_mps;
+            if v == 0.0 {
+                continue;
+            }
+            moved += 1;
+            let h = ca.geodesic().unwrap().descent(pose.x, pose.y).unwrap();
+            let e = wrap(h - pose.theta);
+            for k in 0..=10 {
+                let d = steer0 + (o.command.steer_rad - steer0) * k as f64 / 10.0;
+                let (vx, vy, _) = kinematics(pose.theta, v, d, p.wheelbase_m);
+                if v.signum() * e.cos() >= 0.0 {
+                    checked += 1;
+                    assert!(vx * h.cos() + vy * h.sin() >= -1e-12, "D rises at {pose:?}");
                 }
-                moved += (o.command.v_mps > 0.0) as usize;
-            } else {
-                assert_eq!(o.command.v_mps, 0.0);
+                for ob in &obs {
+                    let (dx, dy) = (pose.x - ob.x_m, pose.y - ob.y_m);
+                    let rr = p.radius_m + ob.r_m + p.avoid_margin_m;
+                    let g = dx * dx + dy * dy - rr * rr;
+                    let g_dot = 2.0 * (dx * vx + dy * vy);
+                    assert!(
+                        g_dot >= -p.avoid_lambda_per_s * g.max(0.0) - 1e-9,
+                        "barrier at {pose:?}"
+                    );
+                }
             }
         }
         assert!(
-            moved > 500,
-            "the law should move in most cases, moved {moved}"
+            moved > 500 && checked > 3000,
+            "moved {moved}, checked {checked}"
         );
+    }
+
+    /// A disk straight ahead on the line to the goal: the law goes round it
+    /// along the kinematics (exact pose, set-points applied at once).
+    #[test]
+    fn a_disk_on_the_line_is_passed() {
+        let p = params();
+        let obs = [Obstacle {
+            x_m: 4.0,
+            y_m: 0.0,
+            r_m: 0.5,
+        }];
+        let goal = Pose2::new(8.0, 0.0, 0.0);
+        let mut ca = CollisionAvoidance::new(goal);
+        let mut s = Pose2::new(0.0, 0.001, 0.0);
+        let mut steer = 0.0;
+        let mut min_clear = f64::INFINITY;
+        for _ in 0..(60.0 / p.period_s) as usize {
+            let o = ca.step(&p, s, Some(steer), &obs, p.period_s);
+            assert!(!o.blocked, "blocked at {s:?}");
+            if o.reached {
+                assert!(min_clear > 0.0);
+                return;
+            }
+            steer = o.command.steer_rad;
+            for _ in 0..50 {
+                let (dx, dy, dth) = kinematics(s.theta, o.command.v_mps, steer, p.wheelbase_m);
+                s = Pose2::new(s.x + dx * 1e-3, s.y + dy * 1e-3, wrap(s.theta + dth * 1e-3));
+                min_clear = min_clear.min((s.x - 4.0).hypot(s.y) - p.radius_m - 0.5);
+            }
+        }
+        panic!("not reached, at {s:?}");
+    }
+
+    /// Standing in front of a wall across the way with no way round: blocked
+    /// within STALL_S of stopping.
+    #[test]
+    fn a_dead_end_is_reported_within_the_stall_time() {
+        let p = params();
+        // A wall of disks across the way, far wider than the sensors' view.
+        let obs: Vec<Obstacle> = (-20..=20)
+            .map(|i| Obstacle {
+                x_m: 3.0,
+                y_m: i as f64 * 0.5,
+                r_m: 0.3,
+            })
+            .collect();
+        let goal = Pose2::new(8.0, 0.0, 0.0);
+        let mut ca = CollisionAvoidance::new(goal);
+        let mut s = Pose2::new(0.0, 0.0, 0.0);
+        let mut steer = 0.0;
+        let mut last_move = 0.0;
+        for k in 0..(60.0 / p.period_s) as usize {
+            let t = k as f64 * p.period_s;
+            let o = ca.step(&p, s, Some(steer), &obs, p.period_s);
+            if o.blocked {
+                assert!(
+                    t - last_move <= STALL_S + 2.0 * p.period_s,
+                    "blocked {:.2} s after the last motion",
+                    t - last_move
+                );
+                return;
+            }
+            if o.command.v_mps.abs() > 1e-3 {
+                last_move = t;
+            }
+            steer = o.command.steer_rad;
+            let (dx, dy, dth) = kinematics(s.theta, o.command.v_mps, steer, p.wheelbase_m);
+            s = Pose2::new(
+                s.x + dx * p.period_s,
+                s.y + dy * p.period_s,
+                wrap(s.theta + dth * p.period_s),
+            );
+        }
+        panic!("never blocked, at {s:?}");
     }
 }

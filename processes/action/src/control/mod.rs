@@ -36,6 +36,7 @@
 pub mod avoidance;
 pub mod configuration;
 pub mod estimator;
+pub mod geodesic;
 pub mod nav;
 pub mod obstacles;
 pub mod path;

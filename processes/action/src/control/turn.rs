@@ -86,7 +86,10 @@ impl Turn {
             };
         }
         let raw = Command {
-            v_mps: (K_TURN * e.abs()).clamp(p.v_min_mps, V_TURN_MPS.min(p.v_max_mps)),
+            // max then min: a speed limit below the dead band wins (no clamp panic).
+            v_mps: (K_TURN * e.abs())
+                .max(p.v_min_mps)
+                .min(V_TURN_MPS.min(p.v_max_mps)),
             steer_rad: -e.signum() * 0.95 * p.steer_max_rad,
         };
         TurnOutput {
