@@ -336,9 +336,9 @@ pub const K_APPROACH: f64 = 1.0;
 /// module docs).
 pub const C_TURN: f64 = 0.75;
 /// A reversal starts when the descent direction is this far from the heading.
-pub const REVERSE_ON_RAD: f64 = 1.92; // 110 deg
+pub const REVERSE_ON_RAD: f64 = 1.75; // 100 deg
 /// ... and ends once it is within this (and REVERSE_MIN_M was driven).
-pub const REVERSE_OFF_RAD: f64 = 1.40; // 80 deg
+pub const REVERSE_OFF_RAD: f64 = 1.31; // 75 deg
 /// Reversing speed limit: the LRF does not see behind the vehicle, so a
 /// reversal only backs into space it came through (and the remembered
 /// obstacles), slowly.
@@ -383,6 +383,10 @@ pub struct CollisionAvoidance {
     t_s: f64,
     /// The pose with the lowest W so far, and when it was set.
     record: Option<(Pose2, f64)>,
+    /// The wheel was still turning to a set-point far from it at the last
+    /// step (the truck stands and steers), and for how long since the record.
+    steering: bool,
+    steer_pause_s: f64,
     /// D when a stall stopped the vehicle (released when D at the pose
     /// falls below it: the world changed).
     stalled_at: Option<f64>,
@@ -400,6 +404,8 @@ impl CollisionAvoidance {
             backing_off: false,
             t_s: 0.0,
             record: None,
+            steering: false,
+            steer_pause_s: 0.0,
             stalled_at: None,
             geodesic: None,
             limiter: Limiter::new(),
@@ -484,8 +490,14 @@ impl CollisionAvoidance {
         let step = STALL_W_M * d.clamp(0.1, 1.0);
         if w_of(d, e) < record_w - step || self.record.is_none() {
             self.record = Some((pose, t));
+            self.steer_pause_s = 0.0;
         }
-        let since = self.record.map_or(0.0, |(_, t0)| t - t0);
+        // Standing while the wheel swings (at most ~1.7 s lock to lock) is
+        // not a stall; a wheel that never gets there is, STALL_S later.
+        if self.steering {
+            self.steer_pause_s = (self.steer_pause_s + dt).min(STALL_S);
+        }
+        let since = self.record.map_or(0.0, |(_, t0)| t - t0) - self.steer_pause_s;
         let allowed = if self.backing_off && self.sign < 0.0 {
             STALL_MANOEUVRE_S
         } else {
@@ -662,6 +674,7 @@ impl CollisionAvoidance {
         };
         let wheel = (1.0 - ((measured - target).abs() - WHEEL_FREE_RAD).max(0.0) / WHEEL_BAND_RAD)
             .clamp(0.0, 1.0);
+        self.steering = (measured - target).abs() > WHEEL_FREE_RAD;
         let mut speed = nominal * align * wheel;
         let (lo, hi) = (measured.min(steer), measured.max(steer));
         let cos_d = if lo <= 0.0 && hi >= 0.0 {
