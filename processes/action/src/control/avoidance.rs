@@ -35,24 +35,29 @@
 //! the shortest way to the via point for the vehicle's disk (cost raised
 //! near obstacles so that the way keeps clearance), and alpha the angle e
 //! from the heading to D's descent direction theta_d. In the open they are
-//! (16)'s own rho and alpha. D has no critical point other than the via
-//! point, is infinite exactly where no way exists, and overlapping disks or
-//! a wall seen as a row of disks are one wall to it. With u = v cos(delta)
-//! the speed of O_b along its heading, (1)-(3) give
+//! (16)'s own rho and alpha, and the law takes them exactly there (where
+//! the straight way keeps the full clearance band, D = rho and theta_d is
+//! the bearing; the grid's gradient is a cell's worth off near the via
+//! point). D has no critical point other than the via point, is infinite
+//! exactly where no way exists, and overlapping disks or a wall seen as a
+//! row of disks are one wall to it. With u = v cos(delta) the speed of O_b
+//! along its heading, (1)-(3) give
 //!
 //!   dD/dt = -u |grad D| cos(e),  |grad D| = 1 / F >= 1 (F the way's speed).
 //!
 //! 1. Sign of motion s (forward +1, reversing -1): forward while
 //!    |e| < REVERSE_ON_RAD; reversing from there until |e| < REVERSE_OFF_RAD
-//!    (after REVERSE_MIN_M of wheel travel); also reversing, for a back-off,
-//!    when the barrier bars forward motion with the wheel at its set-point
-//!    and does not bar the reverse one.
-//! 2. Steering: delta = -s atan(l c), c = max(K_CURV, K_NEAR / rho) e,
-//!    clamped to the steering limit: path curvature c toward theta_d
-//!    whichever way the truck moves, so that e decays over about
-//!    1 / K_CURV = 0.5 m of travel at any speed, and near the via point the
-//!    turn rate K_NEAR K_APPROACH e outpaces the bearing's 1 / rho growth
-//!    (at full lock O_b turns on a 0.34 m radius).
+//!    (after REVERSE_MIN_M of wheel travel); also reversing when the via
+//!    point lies inside the circle the truck turns on at full lock (no
+//!    forward arc reaches it), and, for a back-off, when the barrier bars
+//!    forward motion with the wheel at its set-point and does not bar the
+//!    reverse one.
+//! 2. Steering: delta = -s atan(l c), clamped to the steering limit, with
+//!    path curvature c = K_CURV e toward theta_d whichever way the truck
+//!    moves (e decays over about 1 / K_CURV = 0.5 m of travel at any
+//!    speed), or near the via point the pure-pursuit arc through it,
+//!    c = 2 sin(e) / rho, when that turns harder (the via point is reached
+//!    along an arc, not orbited; at full lock O_b turns on a 0.34 m radius).
 //! 3. Speed: |v| = v_nom max(s cos(e), C_TURN) f_wheel (a back-off at
 //!    v_nom), v_nom = min(K_APPROACH rho, v_max) (reversing at most
 //!    REVERSE_MAX_MPS), f_wheel falling from 1 to 0 as the wheel is 0.15 to
@@ -72,11 +77,12 @@
 //!   PLC's lag and the pose noise.
 //! * D does not rise while the truck goes the way of the descent
 //!   (s cos(e) >= 0 gives dD/dt <= 0). It rises in two bounded cases: a
-//!   forward turn with pi/2 < |e| < REVERSE_ON_RAD, where |v| = C_TURN v_nom
-//!   and O_b travels R_min |de| (R_min = l / tan(delta_max) = 0.34 m) until
-//!   e is back under pi/2, so D rises by at most |grad D| R_min
-//!   (REVERSE_ON_RAD - pi/2) sin(REVERSE_ON_RAD - pi/2), about 3 cm in the
-//!   open; and a back-off, at most REVERSE_MAX_M of travel. V of (16) itself
+//!   forward turn with pi/2 < |e| < REVERSE_ON_RAD, where the turn is at
+//!   full lock and O_b travels R_min |de| (R_min = l / tan(delta_max) =
+//!   0.34 m) until e is back under pi/2, so D rises by at most |grad D|
+//!   R_min (REVERSE_ON_RAD - pi/2) sin(REVERSE_ON_RAD - pi/2), about 1 cm
+//!   in the open; and a back-off or a reversal out of the turning circle, at
+//!   most REVERSE_MAX_M of travel. V of (16) itself
 //!   is not monotone: its heading terms alpha^2 + phi^2 and B rise while the
 //!   truck turns to theta_d (the rise is bounded: V <= 1/2, and at a fixed
 //!   position V only moves between its values for alpha^2 + phi^2 = 0 and
@@ -85,19 +91,23 @@
 //!   only minimum is the via point, and while the truck descends, D falls at
 //!   |u| |grad D| |cos(e)| with e decaying over distance, so the truck
 //!   follows a way of decreasing D to the via point wherever one exists.
-//!   The exceptions have measure zero: the ridges where two ways round an
-//!   obstacle tie (D is not differentiable there; the law takes the lower
-//!   neighbouring node, so the truck leaves a ridge at once rather than
-//!   creeping along it as along a saddle's stable manifold of (16)), and
-//!   ways too narrow for the truck's turning radius or the barrier's margin,
-//!   which the stall detector reports.
+//!   The starts that do not converge lie on the ridges where two ways round
+//!   an obstacle tie, a set of measure zero; there D is not differentiable
+//!   and the law takes the lowest neighbouring node, so the truck leaves a
+//!   ridge at once rather than creeping along it as along the stable
+//!   manifold of a saddle of (16). What the argument does not cover is the
+//!   truck's own geometry: a way narrower than the barrier's margin or too
+//!   tight for its turning circle is a way on the grid the truck cannot
+//!   take; the stall detector reports it.
 //! * Dead ends. D infinite at the vehicle (no way in what is known) is
-//!   reported blocked at once. Otherwise progress is a new record low of D
-//!   (by STALL_D_M, the record pose re-evaluated with the current
-//!   obstacles) or the heading error shrinking by STALL_TURN_RAD while the
-//!   truck turns to theta_d; STALL_S without either, or STALL_MANOEUVRE_S
-//!   without a record, stops the truck and reports blocked. A true dead end
-//!   costs at most 2 s, and the FSM's TO replans at once.
+//!   reported blocked at once. Otherwise progress is a new record low of
+//!   the way left W = D + W_TURN_M |e| (by STALL_W_M, less near the via
+//!   point; the record pose is re-evaluated with the current obstacles,
+//!   which change with every scan): turning toward theta_d at full lock
+//!   lowers W even while D rises. STALL_S without a record (not counting
+//!   the time the truck stands while the wheel swings, at most STALL_S;
+//!   STALL_MANOEUVRE_S during a back-off) stops the truck and reports
+//!   blocked. A true dead end costs 2 s, and the FSM's TO replans at once.
 //!
 //! Reversing is blind (the LRF sees +-120 degrees ahead). The law assumes
 //! that the obstacles it is given include the remembered ones out of view
@@ -293,9 +303,18 @@ fn way_left(
         let rho = (goal.x - pose.x).hypot(goal.y - pose.y);
         (rho, Some((goal.y - pose.y).atan2(goal.x - pose.x)))
     } else {
-        (g.distance(pose.x, pose.y), g.descent(pose.x, pose.y))
+        let h = g
+            .lookahead(pose.x, pose.y, LOOKAHEAD_M)
+            .map(|(x, y)| (y - pose.y).atan2(x - pose.x));
+        (g.distance(pose.x, pose.y), h)
     }
 }
+
+/// The reference heading points at the point LOOKAHEAD_M down the way of
+/// steepest descent of D: in a corridor the way's cost band makes D's
+/// gradient flip across the corridor's middle from cell to cell, while the
+/// way itself runs along it.
+pub const LOOKAHEAD_M: f64 = 0.8;
 
 /// Is the via point inside the circle the truck turns on at full lock on
 /// its side (by more than the via tolerance)? No forward arc gets there;

@@ -312,6 +312,24 @@ impl Geodesic {
         Some((d, gx, gy))
     }
 
+    /// The point `dist_m` down the way of steepest descent from (x, y)
+    /// (5 cm steps; the via point if it is nearer). None where no way leads.
+    pub fn lookahead(&self, x: f64, y: f64, dist_m: f64) -> Option<(f64, f64)> {
+        let step = 0.05;
+        let (mut px, mut py) = (x, y);
+        let mut gone = 0.0;
+        while gone < dist_m {
+            if (px - self.goal.0).hypot(py - self.goal.1) <= step {
+                return Some(self.goal);
+            }
+            let h = self.descent(px, py)?;
+            px += step * h.cos();
+            py += step * h.sin();
+            gone += step;
+        }
+        Some((px, py))
+    }
+
     /// The heading of steepest descent of D at (x, y): the bilinear gradient
     /// where it is well defined, else (on a ridge where two ways tie, at the
     /// edge of the reachable region) the direction to the lowest of the 8

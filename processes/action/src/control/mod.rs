@@ -23,15 +23,17 @@
 //! so it inherits the forward law's proof; `phi - pi` is wrapped, which the
 //! printed formula leaves implicit but needs (phi near -pi would give -2 pi).
 //!
-//! # Collision avoidance: a law with dV/dt <= 0 by construction
+//! # Collision avoidance: tracking the free-space descent direction
 //!
-//! See [`avoidance`]: along the admissible motions dV/dt = v (a cos(delta) -
-//! b sin(delta)) = v g(delta), with a = dV/ds along the heading and
-//! b = (dV/dtheta) / l. The law only ever commands a speed whose sign makes
-//! v g <= 0 for every steering angle the wheel passes through in the next
-//! period (else zero), picks the (sign, steering) with the fastest such
-//! descent, and caps |v| by a barrier on gamma_i. dV/dt <= 0 is an identity of
-//! the command, not a tuning outcome.
+//! See [`avoidance`]: a strict descent of (16) stalls in front of an
+//! obstacle on the way (the truck moves along its heading only). The law
+//! keeps (16)'s attractive term but measures it in free space: D, the length
+//! of the shortest way to the via point for the vehicle's disk, computed on a
+//! grid by fast marching ([`geodesic`]), has no minimum but the via point.
+//! The truck steers along D's descent direction as a reference heading,
+//! reverses when that lies behind it, is capped by a barrier on gamma_i that
+//! keeps its disk out of every obstacle, and reports blocked when no way is
+//! known or it has made no progress for 2 s.
 
 pub mod avoidance;
 pub mod configuration;
