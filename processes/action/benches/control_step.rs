@@ -4,7 +4,7 @@
 
 use action::control::{
     CollisionAvoidance, ConfigurationControl, ControlParams, Direction, Obstacle, Path,
-    PathTracker, Pose2, obstacles::obstacles_from_scan,
+    PathTracker, Pose2, geodesic::Geodesic, obstacles::obstacles_from_scan,
 };
 use action::scan_synth::synthesize_scan;
 use hdrhistogram::Histogram;
@@ -84,18 +84,42 @@ fn main() {
         black_box(t.step(&p, black_box(pose(i)), Some(0.1), dt));
     });
 
+    // Collision avoidance: a step with the grid of D cached (the obstacles
+    // as at the last step: poses near one another, a fresh law every 30
+    // steps so that the stall latch never makes steps trivial), and the
+    // grid's rebuild (a scan that moved an obstacle by more than 5 cm).
     for n in [1usize, 4, 12] {
         let obs = obstacles(&mut rng, n);
-        let mut a = CollisionAvoidance::new(Pose2::new(8.0, 0.0, 0.0));
+        let goal = Pose2::new(8.0, 0.0, 0.0);
+        let base = Pose2::new(-4.0, 0.0, 0.0);
+        let mut a = CollisionAvoidance::new(goal);
+        a.step(&p, base, Some(0.0), &obs, dt);
         measure(
-            &format!("collision avoidance (16), {n} obstacles"),
-            50_000,
+            &format!("collision avoidance, {n} obstacles, grid cached"),
+            20_000,
             |i| {
-                // A fresh law now and then, so the stagnation latch never freezes it.
-                if i % 100 == 0 {
-                    a = CollisionAvoidance::new(Pose2::new(8.0, 0.0, 0.0));
+                if i % 30 == 0 {
+                    let g = a.geodesic().cloned();
+                    a = CollisionAvoidance::new(goal);
+                    a.set_geodesic(g);
                 }
-                black_box(a.step(&p, black_box(pose(i)), Some(0.1), &obs, dt));
+                let q = pose(i);
+                let q = Pose2::new(base.x + 0.1 * q.x, base.y + 0.1 * q.y, q.theta);
+                black_box(a.step(&p, black_box(q), Some(0.1), &obs, dt));
+            },
+        );
+        measure(
+            &format!("free-space distance D, {n} obstacles (rebuild)"),
+            500,
+            |i| {
+                let q = pose(i);
+                black_box(Geodesic::build(
+                    (goal.x, goal.y),
+                    (q.x, q.y),
+                    black_box(&obs),
+                    p.radius_m,
+                    p.avoid_margin_m,
+                ));
             },
         );
     }

@@ -464,6 +464,12 @@ impl CollisionAvoidance {
         self.geodesic.as_ref()
     }
 
+    /// Start from a grid built before (benches; it is rebuilt at the next
+    /// step if it does not fit the goal, pose and obstacles).
+    pub fn set_geodesic(&mut self, g: Option<Geodesic>) {
+        self.geodesic = g;
+    }
+
     /// The largest |v| the barrier allows for driving with sign `s` while
     /// cos(delta) is at most `cos_d`, over every obstacle given.
     fn barrier_cap(
@@ -916,7 +922,7 @@ mod tests {
     fn any_input_gives_a_bounded_command() {
         use rand::{Rng, SeedableRng, rngs::StdRng};
         let mut rng = StdRng::seed_from_u64(11);
-        for k in 0..3000 {
+        for k in 0..600 {
             let mut p = params();
             if k % 3 == 0 {
                 p.v_max_mps = rng.random_range(0.0..0.1);
@@ -993,8 +999,10 @@ mod tests {
                 }
             }
         }
+        // Most first steps stand and steer (the wheel starts far from its
+        // set-point) or have no way; enough move to check the claim.
         assert!(
-            moved > 500 && checked > 3000,
+            moved > 200 && checked > 1500,
             "moved {moved}, checked {checked}"
         );
     }

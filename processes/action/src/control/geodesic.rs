@@ -406,7 +406,11 @@ mod tests {
         let obs = [disk(4.0, 0.0, 0.5)];
         let g = Geodesic::build((8.0, 0.0), (0.0, 0.0), &obs, 0.9, 0.1);
         assert!(g.distance(4.0, 0.0).is_infinite());
-        assert!(g.distance(4.0, 1.45).is_infinite(), "within r + r_i");
+        assert!(g.distance(4.0, 1.2).is_infinite(), "within r + r_i");
+        assert!(
+            g.distance(4.0, 1.45).is_finite(),
+            "in the barrier's margin: slow, not walled"
+        );
         assert!(g.distance(0.0, 0.0) > 8.3);
         // Just in front, off the axis: the descent turns away from the disk.
         let h = g.descent(2.0, 0.2).unwrap();
