@@ -1039,6 +1039,43 @@ mod tests {
         panic!("not reached, at {s:?}");
     }
 
+    /// Nose to a disk, so close that the barrier bars every forward motion:
+    /// the law backs off (slowly), then goes round, without touching it.
+    #[test]
+    fn nose_to_an_obstacle_it_backs_off_and_goes_round() {
+        let p = params();
+        let obs = [Obstacle {
+            x_m: 1.6,
+            y_m: 0.0,
+            r_m: 0.5,
+        }];
+        let goal = Pose2::new(5.0, 0.0, 0.0);
+        let mut ca = CollisionAvoidance::new(goal);
+        let mut s = Pose2::new(0.0, 0.0, 0.0);
+        let mut steer = 0.0;
+        let (mut backed, mut min_clear) = (false, f64::INFINITY);
+        for _ in 0..(90.0 / p.period_s) as usize {
+            let o = ca.step(&p, s, Some(steer), &obs, p.period_s);
+            assert!(!o.blocked, "blocked at {s:?}");
+            if o.reached {
+                assert!(backed, "reached without backing off");
+                assert!(min_clear > 0.0, "clearance {min_clear}");
+                return;
+            }
+            if o.reversing {
+                backed = true;
+                assert!(o.command.v_mps >= -REVERSE_MAX_MPS - 1e-12);
+            }
+            steer = o.command.steer_rad;
+            for _ in 0..50 {
+                let (dx, dy, dth) = kinematics(s.theta, o.command.v_mps, steer, p.wheelbase_m);
+                s = Pose2::new(s.x + dx * 1e-3, s.y + dy * 1e-3, wrap(s.theta + dth * 1e-3));
+                min_clear = min_clear.min((s.x - 1.6).hypot(s.y) - p.radius_m - 0.5);
+            }
+        }
+        panic!("not reached, at {s:?}");
+    }
+
     /// Standing in front of a wall across the way with no way round: blocked
     /// within STALL_S of stopping.
     #[test]
