@@ -34,7 +34,10 @@
 //! vehicle can drive in ([`super::geodesic`]): rho becomes D, the length of
 //! the shortest way to the via point for the vehicle's disk (cost raised
 //! near obstacles so that the way keeps clearance), and alpha the angle e
-//! from the heading to D's descent direction theta_d. In the open they are
+//! from the heading to D's descent direction theta_d (taken as the bearing
+//! of the point LOOKAHEAD_M down the way of steepest descent: in a corridor
+//! the cost band makes D's gradient flip across the middle from cell to
+//! cell, while the way runs along it). In the open they are
 //! (16)'s own rho and alpha, and the law takes them exactly there (where
 //! the straight way keeps the full clearance band, D = rho and theta_d is
 //! the bearing; the grid's gradient is a cell's worth off near the via
