@@ -13,7 +13,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 enum Msg {
-    Command(ActionCommand),
+    Command(Box<ActionCommand>),
     /// Stop refreshing (a hung sequencer), or start again.
     Silence(bool),
 }
@@ -46,7 +46,7 @@ impl Commander {
             let mut silent = false;
             loop {
                 match rx.recv_timeout(period) {
-                    Ok(Msg::Command(c)) => current = Some(c),
+                    Ok(Msg::Command(c)) => current = Some(*c),
                     Ok(Msg::Silence(s)) => silent = s,
                     Err(mpsc::RecvTimeoutError::Timeout) => {}
                     Err(mpsc::RecvTimeoutError::Disconnected) => return,
@@ -83,7 +83,7 @@ impl Commander {
     /// Publish `c` now, and keep it fresh until the next one.
     pub fn send(&self, c: ActionCommand) {
         if let Some(tx) = &self.tx {
-            let _ = tx.send(Msg::Command(c));
+            let _ = tx.send(Msg::Command(Box::new(c)));
         }
     }
 

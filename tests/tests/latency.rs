@@ -83,8 +83,15 @@ fn a_short_run_reports_every_case() {
     // The protective stop: each input stale once, the truck at a standstill
     // after its deadline and within the ramp (0.8 m/s at 0.6 m/s^2: 1.3 s).
     let protective = mesh["protective"].as_array().unwrap();
-    let inputs: Vec<_> = protective.iter().map(|c| c["input"].as_str().unwrap()).collect();
-    assert_eq!(inputs, ["pose", "scan", "vehicle", "command"], "{protective:?}");
+    let inputs: Vec<_> = protective
+        .iter()
+        .map(|c| c["input"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        inputs,
+        ["pose", "scan", "vehicle", "command"],
+        "{protective:?}"
+    );
     for c in protective {
         let f = &c["last_fresh_to_standstill"];
         assert_eq!(f["samples"], 1, "{c}");

@@ -116,7 +116,7 @@ impl Watch {
 
     /// Standstill after an input went stale: (seconds from `since_ns` to
     /// standstill, metres driven after `from_m` of odometer).
-    fn to_standstill(&mut self, t: &TestMesh, since_ns: u64, from_m: f64) -> (f64, f64) {
+    fn until_standstill(&mut self, t: &TestMesh, since_ns: u64, from_m: f64) -> (f64, f64) {
         self.until(t, 10, "standstill", |w| w.truth().v_mps.abs() < 1e-3);
         let s = self.truth();
         (
@@ -180,7 +180,7 @@ fn a_frozen_or_killed_laser_stops_every_moving_mode_and_it_goes_on_after() {
             _ => t.kill("lrf"),
         }
         w.until(t, 10, "stale scan reported", stale_scan);
-        let (secs, metres) = w.to_standstill(t, scan_ns, odo);
+        let (secs, metres) = w.until_standstill(t, scan_ns, odo);
         let (max_s, max_m) = allowed(&cfg, cfg.control.scan_deadline_ms, v);
         eprintln!(
             "protective: {what}, laser {how} at {v:.2} m/s: standstill {secs:.2} s after the last scan (allowed {max_s:.2}), {metres:.2} m driven after it (allowed {max_m:.2})"
@@ -499,7 +499,7 @@ fn a_hung_sequencer_stops_the_truck_and_an_estop_while_the_bridge_was_out_needs_
         w.last_status
             .is_some_and(|s| s.stale_inputs & stale_input::COMMAND != 0)
     });
-    let (secs, metres) = w.to_standstill(&t, frozen, odo);
+    let (secs, metres) = w.until_standstill(&t, frozen, odo);
     let (max_s, max_m) = allowed(&cfg, cfg.safety.command_deadline_ms, v);
     eprintln!(
         "protective: sequencer frozen at {v:.2} m/s: standstill {secs:.2} s after (allowed {max_s:.2}), {metres:.2} m (allowed {max_m:.2})"

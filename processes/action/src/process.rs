@@ -412,10 +412,10 @@ impl ActionCore {
         let cmd = if cmd.is_finite() { cmd } else { Command::ZERO };
         // What the law asked is not what is sent: its limiter goes on from
         // what was sent, so that it ramps up again from there.
-        if cmd != wish {
-            if let Some(l) = self.limiter() {
-                l.reset(cmd);
-            }
+        if cmd != wish
+            && let Some(l) = self.limiter()
+        {
+            l.reset(cmd);
         }
         self.last_out = cmd;
         // A stale command holds the fork where it is: the fork moves on the
@@ -899,7 +899,7 @@ mod tests {
             if !self.stop_pose {
                 self.core.on_pose(pose(self.t, self.x, 3.0, 0.0));
             }
-            if !self.stop_scan && (self.t / (50 * MS)) % 2 == 0 {
+            if !self.stop_scan && (self.t / (50 * MS)).is_multiple_of(2) {
                 self.core.on_scan(&clear_scan(self.t));
             }
             if !self.stop_command {

@@ -208,7 +208,7 @@ fn backing_out_of_a_bay_past_the_rack_face_is_not_a_hit() {
     for (k, dx) in [-0.58f64, -0.55, 0.55, 0.58].iter().enumerate() {
         let (dx, dy) = (*dx, 11.8 - 8.2);
         let mut s = face;
-        s.angle_min_rad = (dx.atan2(dy)) as f32 * -1.0;
+        s.angle_min_rad = -(dx.atan2(dy) as f32);
         s.ranges_mm[0] = (dx.hypot(dy) * 1000.0) as u16;
         s.stamp_ns = 2 * MS + k as u64;
         p.on_scan(from, &s);
