@@ -3,17 +3,27 @@
 //! service: a publisher notifies after each send, so subscribers can sleep in a
 //! WaitSet. The domain (iceoryx2 prefix) keeps one vehicle's mesh, or one test's,
 //! apart from every other.
+//!
+//! Every sample a [`Sub`] hands out has passed [`crate::validate`]: one that
+//! breaks a rule (an unknown enum byte, a count over capacity, a NaN, a bool
+//! byte other than 0 or 1) is refused, counted ([`Sub::refused`]) and logged
+//! (the first at once, then at most every [`REFUSAL_LOG_PERIOD`]), and the
+//! caller keeps its previous sample. The subscriber maps a sample as
+//! [`Unchecked`] bytes, so that no reference to an unchecked payload exists.
 
 use crate::config::{ConfigError, config_dir};
 use crate::topics::{Topic, qos};
+use crate::validate::{Invalid, Validate, read_checked};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use std::cell::Cell;
 use std::fmt::Debug;
+use std::mem::MaybeUninit;
 use std::path::Path;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Overrides the whole domain prefix (tests give each run its own).
 pub const PREFIX_ENV: &str = "FORKMESH_PREFIX";
@@ -203,15 +213,37 @@ impl Mesh {
             publisher,
             notifier,
             name: topic.name,
+            reported: Cell::new(false),
         })
     }
 
-    pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
+    /// A publisher of unchecked payload bytes on `topic`: what a foreign or
+    /// broken sender can put in shared memory (tests of the validation).
+    pub fn raw_publisher<T: Debug + ZeroCopySend + 'static>(
+        &self,
+        topic: Topic<T>,
+    ) -> Result<RawPub<T>, IpcError> {
+        let publisher = pubsub_named::<Unchecked<T>>(&self.node, topic.name, topic.buffer)?
+            .publisher_builder()
+            .create()
+            .map_err(iox(format!("publisher {}", topic.name)))?;
+        let notifier = self
+            .event(topic.name)?
+            .notifier_builder()
+            .create()
+            .map_err(iox(format!("notifier {}", topic.name)))?;
+        Ok(RawPub {
+            publisher,
+            notifier,
+            name: topic.name,
+        })
+    }
+
+    pub fn subscriber<T: Debug + ZeroCopySend + Validate + 'static>(
         &self,
         topic: Topic<T>,
     ) -> Result<Sub<T>, IpcError> {
-        let subscriber = self
-            .pubsub(topic)?
+        let subscriber = pubsub_named::<Unchecked<T>>(&self.node, topic.name, topic.buffer)?
             .subscriber_builder()
             .buffer_size(topic.buffer)
             .create()
@@ -225,6 +257,9 @@ impl Mesh {
             subscriber,
             listener,
             name: topic.name,
+            node: self.name.clone(),
+            refused: Cell::new(0),
+            logged: Cell::new(None),
         })
     }
 }
@@ -238,17 +273,54 @@ pub fn pubsub_service<T: Debug + ZeroCopySend + 'static>(
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
     IpcError,
 > {
-    node.service_builder(&service_name(topic.name)?)
-        .publish_subscribe::<T>()
+    pubsub_named::<T>(node, topic.name, topic.buffer)
+}
+
+fn pubsub_named<P: Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    buffer: usize,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, P, ()>,
+    IpcError,
+> {
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<P>()
         .history_size(qos::HISTORY)
-        .subscriber_max_buffer_size(topic.buffer)
+        .subscriber_max_buffer_size(buffer)
         .enable_safe_overflow(true)
         .max_publishers(qos::MAX_PUBLISHERS)
         .max_subscribers(qos::MAX_SUBSCRIBERS)
         .max_nodes(qos::MAX_NODES)
         .open_or_create()
-        .map_err(iox(format!("open {}", topic.name)))
+        .map_err(iox(format!("open {name}")))
 }
+
+/// A payload as it lies in shared memory, before it is checked: any bytes.
+/// Subscribers map samples as this type, so that nothing holds a `&T` to bytes
+/// that may not be a valid `T` (a bool slot with a 2 in it). Same layout
+/// (`repr(transparent)` over `MaybeUninit<T>`) and same iceoryx2 type name as
+/// `T`, so it connects to the publishers of `T`.
+#[repr(transparent)]
+pub struct Unchecked<T>(MaybeUninit<T>);
+
+impl<T> Debug for Unchecked<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Unchecked<{}>", std::any::type_name::<T>())
+    }
+}
+
+// SAFETY: `Unchecked<T>` has the layout of `T` and holds no pointers when `T`
+// holds none; it takes `T`'s type name because it is `T`'s bytes.
+unsafe impl<T: ZeroCopySend> ZeroCopySend for Unchecked<T> {
+    unsafe fn type_name() -> &'static str {
+        // SAFETY: the same type, in the same layout.
+        unsafe { <T as ZeroCopySend>::type_name() }
+    }
+}
+
+/// How often a port logs its refused samples at most (the first at once).
+pub const REFUSAL_LOG_PERIOD: Duration = Duration::from_secs(5);
 
 /// A topic's event service with forkmesh's QoS.
 pub fn event_service(
@@ -273,11 +345,25 @@ pub struct Pub<T: Debug + ZeroCopySend + 'static> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
     pub name: &'static str,
+    /// Debug builds: a sample of ours that subscribers would refuse was
+    /// reported (once per port).
+    reported: Cell<bool>,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Pub<T> {
+impl<T: Debug + ZeroCopySend + Validate + 'static> Pub<T> {
     /// Send a copy and wake the subscribers.
     pub fn publish(&self, value: T) -> Result<(), IpcError> {
+        if cfg!(debug_assertions)
+            && let Err(e) = value.check()
+            && !self.reported.replace(true)
+        {
+            // Our own sample breaks the rules its readers apply: a bug here or
+            // in the rules (tests run debug builds and see this in the log).
+            tracing::error!(
+                "{}: publishing a sample subscribers will refuse: {e}",
+                self.name
+            );
+        }
         let sample = self
             .publisher
             .loan_uninit()
@@ -321,49 +407,145 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Pub<T> {
     }
 }
 
-/// A subscriber with its listener (attach the listener to a WaitSet).
-pub struct Sub<T: Debug + ZeroCopySend + 'static> {
-    subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+/// Publishes raw bytes as a payload of `T` ([`Mesh::raw_publisher`]).
+pub struct RawPub<T: Debug + ZeroCopySend + 'static> {
+    publisher: Publisher<ipc::Service, Unchecked<T>, ()>,
+    notifier: Notifier<ipc::Service>,
     pub name: &'static str,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
-    /// Look at the newest sample in place (no copy: for large payloads).
-    pub fn with_latest<R>(&self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, IpcError> {
-        let mut last = None;
-        while let Some(s) = self
-            .subscriber
-            .receive()
-            .map_err(iox(format!("receive {}", self.name)))?
-        {
-            last = Some(s);
+impl<T: Debug + ZeroCopySend + 'static> RawPub<T> {
+    /// Send `bytes` (exactly `size_of::<T>()` of them) and wake the subscribers.
+    pub fn publish_bytes(&self, bytes: &[u8]) -> Result<(), IpcError> {
+        if bytes.len() != size_of::<T>() {
+            return Err(IpcError::Iceoryx {
+                what: format!("raw publish {}", self.name),
+                detail: format!("{} bytes, the payload has {}", bytes.len(), size_of::<T>()),
+            });
         }
-        Ok(last.map(|s| f(&s)))
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(iox(format!("loan {}", self.name)))?;
+        // SAFETY: the loaned payload has room for size_of::<T>() bytes; once
+        // they are all written the `Unchecked<T>` (any bytes) is initialised.
+        let sample = unsafe {
+            std::ptr::copy_nonoverlapping(
+                bytes.as_ptr(),
+                sample.payload_mut().as_mut_ptr().cast::<u8>(),
+                bytes.len(),
+            );
+            sample.assume_init()
+        };
+        sample.send().map_err(iox(format!("send {}", self.name)))?;
+        if let Err(e) = self.notifier.notify() {
+            tracing::debug!("notify {}: {e:?}", self.name);
+        }
+        Ok(())
+    }
+}
+
+/// A subscriber with its listener (attach the listener to a WaitSet). Hands
+/// out checked samples only (see the module's doc).
+pub struct Sub<T: Debug + ZeroCopySend + 'static> {
+    subscriber: Subscriber<ipc::Service, Unchecked<T>, ()>,
+    listener: Listener<ipc::Service>,
+    pub name: &'static str,
+    /// The node (process) the port belongs to, for the log.
+    node: String,
+    refused: Cell<u64>,
+    /// When the last refusal was logged, and the count then.
+    logged: Cell<Option<(Instant, u64)>>,
+}
+
+type UncheckedSample<T> = iceoryx2::sample::Sample<ipc::Service, Unchecked<T>, ()>;
+
+impl<T: Debug + ZeroCopySend + Validate + 'static> Sub<T> {
+    fn receive(&self) -> Result<Option<UncheckedSample<T>>, IpcError> {
+        self.subscriber
+            .receive()
+            .map_err(iox(format!("receive {}", self.name)))
     }
 
-    /// The newest sample since the last call, if any (older ones are dropped).
+    /// The sample's value if it passes [`Validate`], else refused and counted.
+    fn checked(&self, s: &UncheckedSample<T>) -> Option<T> {
+        // SAFETY: a received sample is `size_of::<T>()` bytes in shared memory,
+        // aligned for `T` (iceoryx2 checked the type's size and alignment),
+        // and every byte of it was written by a publisher.
+        match unsafe { read_checked(s.payload().0.as_ptr()) } {
+            Ok(v) => Some(v),
+            Err(e) => {
+                self.refuse(e);
+                None
+            }
+        }
+    }
+
+    fn refuse(&self, e: Invalid) {
+        let n = self.refused.get() + 1;
+        self.refused.set(n);
+        let now = Instant::now();
+        match self.logged.get() {
+            Some((at, _)) if now.duration_since(at) < REFUSAL_LOG_PERIOD => {}
+            last => {
+                let since = n - last.map_or(0, |(_, k)| k);
+                tracing::warn!(
+                    "{}: {}: sample refused: {e} ({since} since the last report, {n} refused in all)",
+                    self.node,
+                    self.name
+                );
+                self.logged.set(Some((now, n)));
+            }
+        }
+    }
+
+    /// Samples refused so far by this port (malformed: see [`crate::validate`]).
+    pub fn refused(&self) -> u64 {
+        self.refused.get()
+    }
+
+    /// Look at the newest valid sample in place (no copy: for large payloads,
+    /// a frame). The check looks in place too: a sender that rewrote a sample
+    /// after sending it (iceoryx2's API does not let it) could change a bool
+    /// between the check and `f`, so use it for payloads without bools;
+    /// [`Sub::latest`] copies first.
+    pub fn with_latest<R>(&self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, IpcError> {
+        let mut last = None;
+        while let Some(s) = self.receive()? {
+            // SAFETY: as in `checked`; the bool bytes are checked before the
+            // bytes are looked at as a `T`.
+            let ok = unsafe { T::check_bytes(s.payload().0.as_ptr().cast()) }.and_then(|_| {
+                // SAFETY: the bool bytes are bools, every other field takes any
+                // bit pattern (the contract of `Validate`).
+                unsafe { &*s.payload().0.as_ptr() }.check()
+            });
+            match ok {
+                Ok(()) => last = Some(s),
+                Err(e) => self.refuse(e),
+            }
+        }
+        // SAFETY: checked above.
+        Ok(last.map(|s| f(unsafe { &*s.payload().0.as_ptr() })))
+    }
+
+    /// The newest valid sample since the last call, if any (older ones are
+    /// dropped, invalid ones refused).
     pub fn latest(&self) -> Result<Option<T>, IpcError> {
         let mut last = None;
-        while let Some(s) = self
-            .subscriber
-            .receive()
-            .map_err(iox(format!("receive {}", self.name)))?
-        {
-            last = Some(*s);
+        while let Some(s) = self.receive()? {
+            if let Some(v) = self.checked(&s) {
+                last = Some(v);
+            }
         }
         Ok(last)
     }
 
-    /// Every sample since the last call, oldest first (up to the topic's buffer).
+    /// Every valid sample since the last call, oldest first (up to the
+    /// topic's buffer).
     pub fn drain(&self) -> Result<Vec<T>, IpcError> {
         let mut out = Vec::new();
-        while let Some(s) = self
-            .subscriber
-            .receive()
-            .map_err(iox(format!("receive {}", self.name)))?
-        {
-            out.push(*s);
+        while let Some(s) = self.receive()? {
+            out.extend(self.checked(&s));
         }
         Ok(out)
     }
@@ -433,6 +615,73 @@ mod tests {
     use super::*;
     use crate::msg::{FRAME_HEIGHT, FRAME_WIDTH, Frame};
     use crate::topics;
+
+    /// A sample with a bool byte of 2, a NaN or an unknown enum byte is
+    /// refused and counted by the port, and the good samples around it pass.
+    /// Before: `latest()` read any bytes as the payload (a bool of 2 was
+    /// undefined behaviour, a NaN pose was acted on).
+    #[test]
+    fn malformed_samples_are_refused_and_counted_and_good_ones_pass() {
+        use crate::msg::{Pose, SequencerState};
+        use std::mem::offset_of;
+        let domain = Domain {
+            prefix: format!("fm_v{}_", std::process::id()),
+        };
+        {
+            let mesh = Mesh::open("unit", &domain).unwrap();
+            // The checking subscriber first: publishers of the payload type
+            // open the service it created.
+            let sub = mesh.subscriber(topics::POSE).unwrap();
+            let good = mesh.publisher(topics::POSE).unwrap();
+            let raw = mesh.raw_publisher(topics::POSE).unwrap();
+            let pose = |seq: u64, valid: u8, x: f64| {
+                let mut b = vec![0u8; size_of::<Pose>()];
+                b[offset_of!(Pose, seq)..][..8].copy_from_slice(&seq.to_ne_bytes());
+                b[offset_of!(Pose, x_m)..][..8].copy_from_slice(&x.to_ne_bytes());
+                b[offset_of!(Pose, valid)] = valid;
+                b
+            };
+            good.publish(Pose {
+                seq: 1,
+                valid: true,
+                ..Default::default()
+            })
+            .unwrap();
+            assert_eq!(sub.latest().unwrap().map(|p| p.seq), Some(1));
+            raw.publish_bytes(&pose(2, 2, 0.0)).unwrap();
+            assert_eq!(sub.latest().unwrap(), None, "a bool byte of 2");
+            raw.publish_bytes(&pose(3, 1, f64::NAN)).unwrap();
+            assert_eq!(sub.latest().unwrap(), None, "a NaN position");
+            assert_eq!(sub.refused(), 2);
+            raw.publish_bytes(&pose(4, 1, 2.5)).unwrap();
+            let p = sub.latest().unwrap().unwrap();
+            assert_eq!((p.seq, p.x_m, p.valid), (4, 2.5, true));
+            assert!(raw.publish_bytes(&[0; 3]).is_err(), "wrong size");
+            // A topic read sample by sample drops only the bad ones.
+            let states = mesh.subscriber(topics::SEQUENCER_STATE).unwrap();
+            let raw_states = mesh.raw_publisher(topics::SEQUENCER_STATE).unwrap();
+            let states_out = mesh.publisher(topics::SEQUENCER_STATE).unwrap();
+            states_out
+                .publish(SequencerState {
+                    seq: 1,
+                    ..Default::default()
+                })
+                .unwrap();
+            let mut bad = vec![0u8; size_of::<SequencerState>()];
+            bad[offset_of!(SequencerState, state)] = 200;
+            raw_states.publish_bytes(&bad).unwrap();
+            states_out
+                .publish(SequencerState {
+                    seq: 3,
+                    ..Default::default()
+                })
+                .unwrap();
+            let got: Vec<u64> = states.drain().unwrap().iter().map(|s| s.seq).collect();
+            assert_eq!(got, [1, 3]);
+            assert_eq!(states.refused(), 1);
+        }
+        clean_domain(&domain);
+    }
 
     #[test]
     fn a_frame_goes_through_in_place_and_the_domain_is_cleaned() {

@@ -15,3 +15,4 @@ pub mod protocol;
 pub mod serial;
 pub mod stats;
 pub mod topics;
+pub mod validate;

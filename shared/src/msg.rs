@@ -149,6 +149,19 @@ pub enum CommandMode {
     Auto = 2,
 }
 
+impl TryFrom<u8> for CommandMode {
+    /// The byte that names no mode.
+    type Error = u8;
+    fn try_from(v: u8) -> Result<Self, u8> {
+        Ok(match v {
+            0 => Self::Idle,
+            1 => Self::Manual,
+            2 => Self::Auto,
+            _ => return Err(v),
+        })
+    }
+}
+
 /// reflexive/motor_command: set-points for the PLC.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("forkmesh::MotorCommand")]
@@ -280,16 +293,28 @@ pub enum ProcState {
     Stopping = 5,
 }
 
-impl ProcState {
-    pub fn from_u8(v: u8) -> Self {
-        match v {
+impl TryFrom<u8> for ProcState {
+    /// The byte that names no state.
+    type Error = u8;
+    fn try_from(v: u8) -> Result<Self, u8> {
+        Ok(match v {
+            0 => Self::Waiting,
             1 => Self::Starting,
             2 => Self::Running,
             3 => Self::BackingOff,
             4 => Self::Stopped,
             5 => Self::Stopping,
-            _ => Self::Waiting,
-        }
+            _ => return Err(v),
+        })
+    }
+}
+
+impl ProcState {
+    /// For a sample that passed [`crate::validate`] (every sample a
+    /// [`crate::ipc::Sub`] hands out): its byte is known. An unknown byte
+    /// (only from a value that was never checked) reads as `Waiting`.
+    pub fn from_u8(v: u8) -> Self {
+        Self::try_from(v).unwrap_or(Self::Waiting)
     }
 
     pub fn label(self) -> &'static str {
@@ -415,16 +440,26 @@ pub enum ActionMode {
     Turn = 5,
 }
 
-impl ActionMode {
-    pub fn from_u8(v: u8) -> Self {
-        match v {
+impl TryFrom<u8> for ActionMode {
+    /// The byte that names no mode.
+    type Error = u8;
+    fn try_from(v: u8) -> Result<Self, u8> {
+        Ok(match v {
+            0 => Self::Idle,
             1 => Self::Configuration,
             2 => Self::Path,
             3 => Self::Avoid,
             4 => Self::Fork,
             5 => Self::Turn,
-            _ => Self::Idle,
-        }
+            _ => return Err(v),
+        })
+    }
+}
+
+impl ActionMode {
+    /// For a checked sample (see [`ProcState::from_u8`]); unknown reads as `Idle`.
+    pub fn from_u8(v: u8) -> Self {
+        Self::try_from(v).unwrap_or(Self::Idle)
     }
 }
 
@@ -583,17 +618,27 @@ pub enum StepKind {
     Lower = 6,
 }
 
-impl StepKind {
-    pub fn from_u8(v: u8) -> Self {
-        match v {
+impl TryFrom<u8> for StepKind {
+    /// The byte that names no kind.
+    type Error = u8;
+    fn try_from(v: u8) -> Result<Self, u8> {
+        Ok(match v {
+            0 => Self::None,
             1 => Self::Travel,
             2 => Self::Engage,
             3 => Self::Lift,
             4 => Self::Retreat,
             5 => Self::Place,
             6 => Self::Lower,
-            _ => Self::None,
-        }
+            _ => return Err(v),
+        })
+    }
+}
+
+impl StepKind {
+    /// For a checked sample (see [`ProcState::from_u8`]); unknown reads as `None`.
+    pub fn from_u8(v: u8) -> Self {
+        Self::try_from(v).unwrap_or(Self::None)
     }
 
     pub fn label(self) -> &'static str {
@@ -673,15 +718,25 @@ pub enum PlanStatus {
     Failed = 4,
 }
 
-impl PlanStatus {
-    pub fn from_u8(v: u8) -> Self {
-        match v {
+impl TryFrom<u8> for PlanStatus {
+    /// The byte that names no status.
+    type Error = u8;
+    fn try_from(v: u8) -> Result<Self, u8> {
+        Ok(match v {
+            0 => Self::Idle,
             1 => Self::Active,
             2 => Self::Cancelled,
             3 => Self::Done,
             4 => Self::Failed,
-            _ => Self::Idle,
-        }
+            _ => return Err(v),
+        })
+    }
+}
+
+impl PlanStatus {
+    /// For a checked sample (see [`ProcState::from_u8`]); unknown reads as `Idle`.
+    pub fn from_u8(v: u8) -> Self {
+        Self::try_from(v).unwrap_or(Self::Idle)
     }
 
     pub fn label(self) -> &'static str {
@@ -795,8 +850,17 @@ pub enum SeqState {
     Turning = 15,
 }
 
+impl TryFrom<u8> for SeqState {
+    /// The byte that names no state.
+    type Error = u8;
+    fn try_from(v: u8) -> Result<Self, u8> {
+        Self::ALL.get(usize::from(v)).copied().ok_or(v)
+    }
+}
+
 impl SeqState {
-    pub fn from_u8(v: u8) -> Self {
+    /// Every state, in the order of its byte.
+    pub const ALL: [SeqState; 16] = {
         use SeqState::*;
         [
             Planning,
@@ -816,9 +880,11 @@ impl SeqState {
             Failed,
             Turning,
         ]
-        .get(usize::from(v))
-        .copied()
-        .unwrap_or(Idle)
+    };
+
+    /// For a checked sample (see [`ProcState::from_u8`]); unknown reads as `Idle`.
+    pub fn from_u8(v: u8) -> Self {
+        Self::try_from(v).unwrap_or(Self::Idle)
     }
 
     pub fn label(self) -> &'static str {

@@ -25,7 +25,7 @@ struct Watched<T> {
     last: Option<T>,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Watched<T> {
+impl<T: Debug + ZeroCopySend + shared::validate::Validate + 'static> Watched<T> {
     fn new() -> Self {
         Self {
             count: 0,

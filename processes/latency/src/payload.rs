@@ -76,7 +76,9 @@ impl PayloadKind {
 }
 
 /// What the measuring code needs from a payload type.
-pub trait Payload: Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static {
+pub trait Payload:
+    Debug + iceoryx2::prelude::ZeroCopySend + shared::validate::Validate + Copy + 'static
+{
     const KIND: PayloadKind;
     const PING: Topic<Self>;
     const PONG: Topic<Self>;
