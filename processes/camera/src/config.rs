@@ -234,6 +234,57 @@ impl CameraConfig {
         if self.jump_confirm == 0 {
             return Err(("jump_confirm", "must be at least 1".into()));
         }
+        // Finite and physical; the *_ms keys are multiplied into
+        // nanoseconds, which overflowed a u64 from 1.8e13 ms.
+        use shared::config::Bounds::*;
+        let m = &self.mount;
+        for (key, v, b) in [
+            ("rate_hz", self.rate_hz, Positive(1000.0)),
+            ("k1", self.k1, Within(-10.0, 10.0)),
+            ("k2", self.k2, Within(-10.0, 10.0)),
+            ("tag_offset_y_m", self.tag_offset_y_m, Within(-10.0, 10.0)),
+            ("tag_offset_z_m", self.tag_offset_z_m, Within(-10.0, 10.0)),
+            (
+                "min_decision_margin",
+                self.min_decision_margin.into(),
+                NonNegative(1e6),
+            ),
+            ("mount.x_m", m.x_m, Within(-10.0, 10.0)),
+            ("mount.y_m", m.y_m, Within(-10.0, 10.0)),
+            ("mount.z_m", m.z_m, Within(-10.0, 10.0)),
+            ("mount.yaw_rad", m.yaw_rad, Within(-7.0, 7.0)),
+            ("mount.pitch_rad", m.pitch_rad, Within(-7.0, 7.0)),
+            ("mount.roll_rad", m.roll_rad, Within(-7.0, 7.0)),
+            (
+                "jump_window_ms",
+                self.jump_window_ms as f64,
+                Positive(shared::config::MAX_MS),
+            ),
+            (
+                "pose_max_gap_ms",
+                self.pose_max_gap_ms as f64,
+                Positive(shared::config::MAX_MS),
+            ),
+            (
+                "pose_wait_ms",
+                self.pose_wait_ms as f64,
+                NonNegative(shared::config::MAX_MS),
+            ),
+            (
+                "frame_timeout_ms",
+                self.frame_timeout_ms as f64,
+                Positive(shared::config::MAX_MS),
+            ),
+        ] {
+            if !b.contains(v) {
+                return Err((key, format!("must be a number in {b}, is {v}")));
+            }
+        }
+        for (key, v) in [("cx_px", self.cx_px), ("cy_px", self.cy_px)] {
+            if v.is_some_and(|c| !c.is_finite()) {
+                return Err((key, "must be a finite number".into()));
+            }
+        }
         Ok(())
     }
 
@@ -273,5 +324,25 @@ mod tests {
         let c = out.parse::<VehicleFileCamera>(&[]).unwrap().camera;
         let e = c.validate(&out).unwrap_err().to_string();
         assert!(e.contains("camera.tag_id"), "{e}");
+    }
+
+    /// Hole 9 (issue 11), deadline multiplications that overflow: before,
+    /// `pose_max_gap_ms = 20000000000000` loaded and `* 1_000_000` overflowed
+    /// a u64 in the camera process (a panic in debug builds); after, refused
+    /// with its line and key, as are non-finite numbers.
+    #[test]
+    fn overflowing_deadlines_and_non_finite_numbers_are_refused() {
+        for (text, key) in [
+            ("pose_max_gap_ms = 20000000000000", "camera.pose_max_gap_ms"),
+            ("jump_window_ms = 20000000000000", "camera.jump_window_ms"),
+            ("rate_hz = inf", "camera.rate_hz"),
+            ("k1 = nan", "camera.k1"),
+            ("mount = { pitch_rad = nan }", "camera.mount.pitch_rad"),
+        ] {
+            let src = File::from_text(Path::new("v.toml"), &format!("[camera]\n{text}\n"));
+            let c = src.parse::<VehicleFileCamera>(&[]).unwrap().camera;
+            let e = c.validate(&src).unwrap_err().to_string();
+            assert!(e.starts_with(&format!("v.toml:2: key `{key}`")), "{e}");
+        }
     }
 }

@@ -5,7 +5,7 @@
 //! vehicle.toml written before them still loads; the defaults are the values
 //! the closed-loop tests in processes/action were run with.
 
-use super::{ConfigError, Source};
+use super::{Bounds, ConfigError, MAX_MS, Source};
 use serde::Deserialize;
 
 #[derive(Debug, Clone, Deserialize)]
@@ -108,60 +108,81 @@ mod d {
 
 impl ControlConfig {
     pub fn validate(&self, src: &Source) -> Result<(), ConfigError> {
-        if !(self.k_v1 > 0.0 && self.k_v1.is_finite()) {
-            return Err(src.invalid("control.k_v1", "must be positive"));
+        use Bounds::*;
+        if !(self.k_v1 > 0.0 && self.k_v1 <= 100.0) {
+            return Err(src.invalid(
+                "control.k_v1",
+                format!("must be a number in (0, 100], is {}", self.k_v1),
+            ));
         }
-        if !(self.k_v2 > 2.0 * self.k_v1 && self.k_v2.is_finite()) {
+        if !(self.k_v2 > 2.0 * self.k_v1 && self.k_v2 <= 1000.0) {
             return Err(src.invalid(
                 "control.k_v2",
                 format!("must exceed 2 k_v1 = {} (eq. 11-12)", 2.0 * self.k_v1),
             ));
         }
-        let positive = [
-            ("control.rate_hz", self.rate_hz),
-            ("control.k_q", self.k_q),
-            ("control.goal_tolerance_m", self.goal_tolerance_m),
-            ("control.goal_tolerance_rad", self.goal_tolerance_rad),
-            ("control.v_min_mps", self.v_min_mps),
-            ("control.via_tolerance_m", self.via_tolerance_m),
-            ("control.kappa", self.kappa),
-            ("control.avoid_lambda_per_s", self.avoid_lambda_per_s),
-            ("control.cluster_gap_m", self.cluster_gap_m),
+        src.check_bounds(&[
+            // The step's dt is clamped to [0.1 ms, 2 periods]: a period under
+            // 50 us (20 kHz) crossed that clamp's bounds and panicked.
+            ("control.rate_hz", self.rate_hz, Within(1.0, 1000.0)),
+            ("control.k_q", self.k_q, Positive(1000.0)),
+            (
+                "control.goal_tolerance_m",
+                self.goal_tolerance_m,
+                Positive(10.0),
+            ),
+            (
+                "control.goal_tolerance_rad",
+                self.goal_tolerance_rad,
+                Positive(std::f64::consts::PI),
+            ),
+            // In nanoseconds these must fit a u64 (they did not from 1.8e13 ms).
+            (
+                "control.pose_deadline_ms",
+                self.pose_deadline_ms as f64,
+                Positive(MAX_MS),
+            ),
+            (
+                "control.scan_deadline_ms",
+                self.scan_deadline_ms as f64,
+                Positive(MAX_MS),
+            ),
+            ("control.stop_fraction", self.stop_fraction, Positive(1.0)),
+            ("control.v_min_mps", self.v_min_mps, Positive(10.0)),
+            (
+                "control.via_tolerance_m",
+                self.via_tolerance_m,
+                Positive(10.0),
+            ),
+            ("control.fix_gain", self.fix_gain, Positive(1.0)),
+            ("control.kappa", self.kappa, Positive(1000.0)),
+            (
+                "control.avoid_lambda_per_s",
+                self.avoid_lambda_per_s,
+                Positive(100.0),
+            ),
+            (
+                "control.avoid_margin_m",
+                self.avoid_margin_m,
+                NonNegative(10.0),
+            ),
+            ("control.cluster_gap_m", self.cluster_gap_m, Positive(10.0)),
             (
                 "control.cluster_max_diameter_m",
                 self.cluster_max_diameter_m,
+                Positive(10.0),
             ),
-        ];
-        for (key, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(src.invalid(key, format!("must be a positive number, is {v}")));
-            }
-        }
-        let non_negative = [
-            ("control.avoid_margin_m", self.avoid_margin_m),
-            ("control.obstacle_margin_m", self.obstacle_margin_m),
-            ("control.ob_margin_m", self.ob_margin_m),
-        ];
-        for (key, v) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(src.invalid(key, format!("must be zero or positive, is {v}")));
-            }
-        }
-        if !(self.stop_fraction > 0.0 && self.stop_fraction <= 1.0) {
-            return Err(src.invalid("control.stop_fraction", "must be in (0, 1]"));
-        }
-        if !(self.fix_gain > 0.0 && self.fix_gain <= 1.0) {
-            return Err(src.invalid("control.fix_gain", "must be in (0, 1]"));
-        }
-        if self.max_obstacles == 0 || self.max_obstacles > 64 {
-            return Err(src.invalid("control.max_obstacles", "must be 1..=64"));
-        }
-        if self.pose_deadline_ms == 0 {
-            return Err(src.invalid("control.pose_deadline_ms", "must be positive"));
-        }
-        if self.scan_deadline_ms == 0 {
-            return Err(src.invalid("control.scan_deadline_ms", "must be positive"));
-        }
-        Ok(())
+            (
+                "control.obstacle_margin_m",
+                self.obstacle_margin_m,
+                NonNegative(10.0),
+            ),
+            (
+                "control.max_obstacles",
+                self.max_obstacles as f64,
+                Within(1.0, 64.0),
+            ),
+            ("control.ob_margin_m", self.ob_margin_m, NonNegative(10.0)),
+        ])
     }
 }

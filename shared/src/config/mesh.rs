@@ -104,7 +104,36 @@ impl MeshConfig {
     }
 
     pub fn validate(&self, src: &Source) -> Result<(), ConfigError> {
+        use super::{Bounds::*, MAX_MS};
         let s = &self.supervisor;
+        src.check_bounds(&[
+            (
+                "supervisor.intensity",
+                s.intensity.into(),
+                Positive(10_000.0),
+            ),
+            ("supervisor.period_s", s.period_s, Positive(86_400.0)),
+            (
+                "supervisor.backoff_initial_ms",
+                s.backoff_initial_ms as f64,
+                Positive(MAX_MS),
+            ),
+            (
+                "supervisor.backoff_max_ms",
+                s.backoff_max_ms as f64,
+                Positive(MAX_MS),
+            ),
+            (
+                "supervisor.stable_after_s",
+                s.stable_after_s,
+                Positive(86_400.0),
+            ),
+            (
+                "supervisor.ready_timeout_ms",
+                s.ready_timeout_ms as f64,
+                Positive(MAX_MS),
+            ),
+        ])?;
         if s.intensity == 0 {
             return Err(src.invalid("supervisor.intensity", "must allow at least one restart"));
         }
@@ -153,14 +182,14 @@ impl MeshConfig {
                     format!("`{t}` is not one of {READY_TOPICS:?}"),
                 ));
             }
-            if p.heartbeat_deadline_ms < 200 {
+            if !(200..=MAX_MS as u64).contains(&p.heartbeat_deadline_ms) {
                 return Err(bad(
                     "heartbeat_deadline_ms",
-                    "must be at least 200 ms (heartbeats come every 100 ms)".into(),
+                    "must be 200 ms (heartbeats come every 100 ms) to one hour".into(),
                 ));
             }
-            if p.stop_timeout_ms == 0 {
-                return Err(bad("stop_timeout_ms", "must be positive".into()));
+            if !(1..=MAX_MS as u64).contains(&p.stop_timeout_ms) {
+                return Err(bad("stop_timeout_ms", "must be 1 ms to one hour".into()));
             }
         }
         Ok(())
@@ -213,6 +242,31 @@ mod tests {
             "{HEAD}[[process]]\nname = \"a\"\nrestart = \"permanent\"\nheartbeat_deadline_ms = 1000\nstop_timeout_ms = 1000\nretries = 3\n"
         );
         assert!(parse(&text).unwrap_err().to_string().contains("retries"));
+    }
+
+    #[test]
+    fn durations_must_be_positive_and_at_most_an_hour() {
+        let process = "[[process]]\nname = \"a\"\nrestart = \"permanent\"\nheartbeat_deadline_ms = 1000\nstop_timeout_ms = 1000\n";
+        let e = parse(&format!(
+            "{}{process}",
+            HEAD.replace("period_s = 60.0", "period_s = inf")
+        ))
+        .unwrap_err()
+        .to_string();
+        assert_eq!(
+            e,
+            "mesh.toml:3: key `supervisor.period_s`: must be a number in (0, 86400], is inf"
+        );
+        let e = parse(&format!(
+            "{HEAD}{}",
+            process.replace(
+                "heartbeat_deadline_ms = 1000",
+                "heartbeat_deadline_ms = 9223372036854775807"
+            )
+        ))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("process[0].heartbeat_deadline_ms"), "{e}");
     }
 
     #[test]

@@ -3,7 +3,8 @@
 //! blocked passage, an e-stop). And the `[mission]` table of vehicle.toml: how
 //! this vehicle picks and places (fork heights, approach distance, timeouts).
 
-use super::{ConfigError, Source, overrides_for, positive};
+use super::{Bounds, ConfigError, Source, overrides_for, positive};
+use crate::map::MAX_COORD_M;
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -135,6 +136,16 @@ impl Mission {
             {
                 return bad("reset_after_s", "must be a duration >= 0");
             }
+            let coord = Bounds::Within(-MAX_COORD_M, MAX_COORD_M);
+            if !(coord.contains(e.x_m) && coord.contains(e.y_m)) {
+                return bad("x_m", "coordinates must be numbers within +-10 km");
+            }
+            if !Bounds::NonNegative(MAX_COORD_M).contains(e.r_m) {
+                return bad("r_m", "must be a radius in [0, 10 km]");
+            }
+            if e.points.iter().flatten().any(|&v| !coord.contains(v)) {
+                return bad("points", "coordinates must be numbers within +-10 km");
+            }
             match e.kind {
                 EventKind::Obstacle if !positive(e.r_m) => {
                     return bad("r_m", "an obstacle needs a positive radius");
@@ -218,27 +229,103 @@ impl Default for MissionParams {
 
 impl MissionParams {
     pub fn validate(&self, src: &Source) -> Result<(), ConfigError> {
-        for (key, v) in [
-            ("mission.approach_m", self.approach_m),
-            ("mission.engage_height_m", self.engage_height_m),
-            ("mission.lift_m", self.lift_m),
-            ("mission.carry_height_m", self.carry_height_m),
-            ("mission.fork_tolerance_m", self.fork_tolerance_m),
-            ("mission.v_dock_mps", self.v_dock_mps),
-            ("mission.avoid_timeout_s", self.avoid_timeout_s),
-            ("mission.step_timeout_s", self.step_timeout_s),
-            ("mission.camera_timeout_s", self.camera_timeout_s),
-        ] {
-            if !positive(v) {
-                return Err(src.invalid(key, format!("must be a positive number, is {v}")));
-            }
-        }
-        if !(self.engage_gap_m >= 0.0 && self.set_down_m >= 0.0 && self.backout_m >= 0.0) {
-            return Err(src.invalid("mission.engage_gap_m", "gaps must be >= 0"));
-        }
-        if self.camera_samples == 0 {
-            return Err(src.invalid("mission.camera_samples", "must be at least 1"));
+        use Bounds::*;
+        const DAY_S: f64 = 86_400.0;
+        src.check_bounds(&[
+            ("mission.approach_m", self.approach_m, Positive(20.0)),
+            ("mission.engage_gap_m", self.engage_gap_m, NonNegative(5.0)),
+            (
+                "mission.engage_height_m",
+                self.engage_height_m,
+                Positive(5.0),
+            ),
+            ("mission.lift_m", self.lift_m, Positive(5.0)),
+            (
+                "mission.carry_height_m",
+                self.carry_height_m,
+                Positive(65.0),
+            ),
+            ("mission.set_down_m", self.set_down_m, NonNegative(5.0)),
+            (
+                "mission.fork_tolerance_m",
+                self.fork_tolerance_m,
+                Positive(1.0),
+            ),
+            ("mission.v_dock_mps", self.v_dock_mps, Positive(10.0)),
+            (
+                "mission.avoid_timeout_s",
+                self.avoid_timeout_s,
+                Positive(DAY_S),
+            ),
+            ("mission.backout_m", self.backout_m, NonNegative(50.0)),
+            (
+                "mission.step_timeout_s",
+                self.step_timeout_s,
+                Positive(DAY_S),
+            ),
+            (
+                "mission.engage_retries",
+                self.engage_retries.into(),
+                NonNegative(100.0),
+            ),
+            (
+                "mission.camera_samples",
+                self.camera_samples.into(),
+                Within(1.0, 1000.0),
+            ),
+            (
+                "mission.camera_timeout_s",
+                self.camera_timeout_s,
+                Positive(DAY_S),
+            ),
+        ])?;
+        if self.state_dir.as_os_str().is_empty() {
+            return Err(src.invalid("mission.state_dir", "must not be empty"));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn load(text: &str) -> Result<Mission, ConfigError> {
+        let src = Source::from_text(Path::new("m.toml"), text);
+        let m: Mission = src.parse(&[])?;
+        m.validate(&src)?;
+        Ok(m)
+    }
+
+    const EVENT: &str =
+        "name = \"t\"\n[[event]]\nkind = \"obstacle\"\nx_m = 1.0\ny_m = 2.0\nr_m = 0.5\n";
+
+    #[test]
+    fn the_shipped_missions_load() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/missions");
+        for m in ["paper", "blocked", "estop"] {
+            Mission::load(&root.join(format!("{m}.toml"))).unwrap();
+        }
+        load(EVENT).unwrap();
+    }
+
+    #[test]
+    fn events_with_non_finite_places_or_times_are_refused_with_line_and_key() {
+        let e = load(&EVENT.replace("x_m = 1.0", "x_m = inf")).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "m.toml:4: key `event[0].x_m`: coordinates must be numbers within +-10 km"
+        );
+        let e = load(&format!("{EVENT}at_s = nan\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("event[0].at_s"), "{e}");
+        let e = load(&format!("{EVENT}for_s = inf\n"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("event[0].for_s"), "{e}");
+        let wall = "name = \"t\"\n[[event]]\nkind = \"wall\"\npoints = [[0.0, 0.0], [nan, 1.0]]\n";
+        let e = load(wall).unwrap_err().to_string();
+        assert!(e.starts_with("m.toml:4: key `event[0].points`"), "{e}");
     }
 }

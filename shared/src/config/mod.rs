@@ -55,6 +55,8 @@ pub fn config_dir() -> PathBuf {
 pub struct Source {
     pub file: PathBuf,
     text: String,
+    /// Keys `parse` took from `FORKMESH_SET`: an error about one says so.
+    overridden: std::cell::RefCell<Vec<String>>,
 }
 
 impl Source {
@@ -66,6 +68,7 @@ impl Source {
         Ok(Self {
             file: file.to_path_buf(),
             text,
+            overridden: Default::default(),
         })
     }
 
@@ -73,6 +76,7 @@ impl Source {
         Self {
             file: file.to_path_buf(),
             text: text.to_string(),
+            overridden: Default::default(),
         }
     }
 
@@ -87,6 +91,7 @@ impl Source {
             .map_err(|e: toml::de::Error| self.parse_error(e))?;
         for (key, value) in overrides {
             apply_override(&mut table, key, value)?;
+            self.overridden.borrow_mut().push(key.clone());
         }
         let text = toml::to_string(&table).map_err(|e| ConfigError::Parse {
             file: self.file.clone(),
@@ -123,12 +128,58 @@ impl Source {
     /// An error about `key` (dotted, e.g. `control.k_v2`), with the line where it
     /// is written (or its table's header, or 1).
     pub fn invalid(&self, key: &str, reason: impl Into<String>) -> ConfigError {
+        let mut reason = reason.into();
+        let set = self.overridden.borrow();
+        // `serial.plc.path` set, or a whole table (`sim.faults`) that holds the key.
+        if set.iter().any(|k| {
+            k == key || key.starts_with(&format!("{k}.")) || key.starts_with(&format!("{k}["))
+        }) {
+            reason += &format!(" (the value comes from {SET_ENV})");
+        }
         ConfigError::Invalid {
             file: self.file.clone(),
             line: self.line_of(key),
             key: key.to_string(),
+            reason,
+        }
+    }
+
+    /// An error about `key` (e.g. `via_points[3].x_m`) of an entry of an
+    /// inline array, with the line of the first mention of `needle` (the
+    /// entry's `name = "..."`) at or after `array`'s line.
+    pub fn invalid_near(
+        &self,
+        array: &str,
+        needle: &str,
+        key: &str,
+        reason: impl Into<String>,
+    ) -> ConfigError {
+        let from = self.line_of(array);
+        let line = self
+            .text
+            .lines()
+            .enumerate()
+            .skip(from - 1)
+            .find(|(_, l)| l.contains(needle))
+            .map_or(from, |(i, _)| i + 1);
+        ConfigError::Invalid {
+            file: self.file.clone(),
+            line,
+            key: key.to_string(),
             reason: reason.into(),
         }
+    }
+
+    /// Every number within its bounds; else the first that is not, with its
+    /// key and line. Integers are passed as f64 (exact up to 2^53, and a
+    /// larger one is out of every range here anyway).
+    pub fn check_bounds(&self, rules: &[(&str, f64, Bounds)]) -> Result<(), ConfigError> {
+        for &(key, v, bounds) in rules {
+            if !bounds.contains(v) {
+                return Err(self.invalid(key, format!("must be a number in {bounds}, is {v}")));
+            }
+        }
+        Ok(())
     }
 
     /// An error about `key` of the `index`th `[[table]]` entry, e.g.
@@ -147,7 +198,7 @@ impl Source {
         for (i, raw) in self.text.lines().enumerate() {
             let l = raw.trim();
             if l.starts_with('[') {
-                inside = l == header && {
+                inside = l.split('#').next().unwrap_or("").trim() == header && {
                     count += 1;
                     count == index + 1
                 };
@@ -169,8 +220,35 @@ impl Source {
         }
     }
 
-    /// The line of a dotted key: finds the `[table]` header, then `leaf =` below it.
+    /// The line of a dotted key: finds the `[table]` header, then `leaf =`
+    /// below it. A key inside an inline table (`geometry.lrf_mount.x_m`, with
+    /// `lrf_mount = { x_m = ... }` under `[geometry]`) is found by its
+    /// table's line; an index (`faults[2]`) is dropped.
     pub fn line_of(&self, key: &str) -> usize {
+        let key = match key.find('[') {
+            Some(i) => &key[..i],
+            None => key,
+        };
+        let mut k = key;
+        loop {
+            if let Some(line) = self.find_key(k) {
+                return line;
+            }
+            match k.rsplit_once('.') {
+                Some((parent, _)) => k = parent,
+                None => return self.find_key_or_header(key),
+            }
+        }
+    }
+
+    fn find_key(&self, key: &str) -> Option<usize> {
+        let line = self.find_key_or_header(key);
+        let (_, leaf) = key.rsplit_once('.').unwrap_or(("", key));
+        let text = self.text.lines().nth(line - 1).unwrap_or("");
+        (text.split_once('=').is_some_and(|(k, _)| k.trim() == leaf)).then_some(line)
+    }
+
+    fn find_key_or_header(&self, key: &str) -> usize {
         let (table, leaf) = match key.rsplit_once('.') {
             Some((t, l)) => (t, l),
             None => ("", key),
@@ -180,7 +258,9 @@ impl Source {
         for (i, raw) in self.text.lines().enumerate() {
             let line = raw.trim();
             if line.starts_with('[') {
-                let name = line.trim_matches(|c| c == '[' || c == ']').trim();
+                // `[control]   # a comment`: the name without the comment.
+                let header = line.split('#').next().unwrap_or("").trim();
+                let name = header.trim_matches(|c| c == '[' || c == ']').trim();
                 in_table = name == table;
                 if in_table {
                     header_line = i + 1;
@@ -202,6 +282,45 @@ impl Source {
 pub fn positive(x: f64) -> bool {
     x.is_finite() && x > 0.0
 }
+
+/// The range a configured number must lie in: what is physically possible
+/// for the vehicle and what the code can compute with (a period that cannot
+/// reach zero, a deadline in nanoseconds that cannot overflow). NaN and the
+/// infinities are in none.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Bounds {
+    /// Above zero, at most this.
+    Positive(f64),
+    /// Zero or above, at most this.
+    NonNegative(f64),
+    /// From the first to the second, both included.
+    Within(f64, f64),
+}
+
+impl Bounds {
+    pub fn contains(self, v: f64) -> bool {
+        v.is_finite()
+            && match self {
+                Bounds::Positive(max) => v > 0.0 && v <= max,
+                Bounds::NonNegative(max) => (0.0..=max).contains(&v),
+                Bounds::Within(lo, hi) => (lo..=hi).contains(&v),
+            }
+    }
+}
+
+impl std::fmt::Display for Bounds {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Bounds::Positive(max) => write!(f, "(0, {max}]"),
+            Bounds::NonNegative(max) => write!(f, "[0, {max}]"),
+            Bounds::Within(lo, hi) => write!(f, "[{lo}, {hi}]"),
+        }
+    }
+}
+
+/// Longest deadline or timeout in milliseconds a key may have: one hour
+/// (in nanoseconds 3.6e12, far from u64's 1.8e19).
+pub const MAX_MS: f64 = 3_600_000.0;
 
 fn flatten(s: &str) -> String {
     s.lines()
