@@ -3,6 +3,16 @@
 use nalgebra::{Isometry2, Point2, Vector2};
 use std::f64::consts::PI;
 
+/// `x` within `[lo, hi]`, never a panic: `f64::clamp` panics when `lo > hi`
+/// or a bound is NaN, and those bounds come from configuration and commands.
+/// Crossed bounds give `hi` (a speed limit is a safety cap, a floor such as
+/// v_min only a performance aid); a NaN bound is no bound; a NaN `x` stays
+/// NaN (callers refuse non-finite values before they limit them).
+pub fn limit(x: f64, lo: f64, hi: f64) -> f64 {
+    let x = if lo > x { lo } else { x };
+    if x > hi { hi } else { x }
+}
+
 /// A planar pose (x, y, theta) in the world frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct Pose2 {
@@ -118,6 +128,21 @@ pub fn segments_intersect(a: &[f64; 4], b: &[f64; 4]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn limit_never_panics_and_the_cap_wins() {
+        assert_eq!(limit(2.0, -1.0, 1.0), 1.0);
+        assert_eq!(limit(-2.0, -1.0, 1.0), -1.0);
+        assert_eq!(limit(0.3, -1.0, 1.0), 0.3);
+        // Crossed bounds (v_min above a command's v_max): the cap.
+        assert_eq!(limit(0.0, 0.05, 0.01), 0.01);
+        assert_eq!(limit(0.5, 0.05, 0.01), 0.01);
+        // NaN bounds are ignored; NaN stays NaN.
+        assert_eq!(limit(0.7, f64::NAN, 0.5), 0.5);
+        assert_eq!(limit(0.7, 0.0, f64::NAN), 0.7);
+        assert!(limit(f64::NAN, 0.0, 1.0).is_nan());
+        assert_eq!(limit(f64::INFINITY, 0.0, 1.0), 1.0);
+    }
 
     #[test]
     fn wrap_range() {

@@ -7,7 +7,7 @@
 //! is dimensionally wrong; we use I_f / r_f^2 and I_r / r_r^2 (as (7) does).
 
 use crate::config::VehicleConfig;
-use crate::geometry::wrap;
+use crate::geometry::{limit, wrap};
 
 #[derive(Debug, Clone)]
 pub struct ModelParams {
@@ -157,15 +157,23 @@ impl Vehicle {
         let e = sp.v_mps - s.v_mps;
         let de = (e - self.last_drive_error) / period_s;
         self.last_drive_error = e;
-        self.drive_torque_nm =
-            (p.drive_kp * e + p.drive_kd * de).clamp(-p.drive_torque_max_nm, p.drive_torque_max_nm);
-        let steer_target = sp.steer_rad.clamp(-p.steer_max_rad, p.steer_max_rad);
-        self.steer_torque_nm = (p.steer_kp * (steer_target - s.steer_rad)
-            - p.steer_kd * s.steer_rate_radps)
-            .clamp(-p.steer_torque_max_nm, p.steer_torque_max_nm);
-        let fork_target = sp.fork_m.clamp(p.fork_min_m, p.fork_max_m);
-        self.fork_speed_mps = (p.fork_kp * (fork_target - s.fork_m))
-            .clamp(-p.fork_speed_max_mps, p.fork_speed_max_mps);
+        self.drive_torque_nm = limit(
+            p.drive_kp * e + p.drive_kd * de,
+            -p.drive_torque_max_nm,
+            p.drive_torque_max_nm,
+        );
+        let steer_target = limit(sp.steer_rad, -p.steer_max_rad, p.steer_max_rad);
+        self.steer_torque_nm = limit(
+            p.steer_kp * (steer_target - s.steer_rad) - p.steer_kd * s.steer_rate_radps,
+            -p.steer_torque_max_nm,
+            p.steer_torque_max_nm,
+        );
+        let fork_target = limit(sp.fork_m, p.fork_min_m, p.fork_max_m);
+        self.fork_speed_mps = limit(
+            p.fork_kp * (fork_target - s.fork_m),
+            -p.fork_speed_max_mps,
+            p.fork_speed_max_mps,
+        );
     }
 
     fn integrate(&mut self, dt: f64) {
@@ -197,7 +205,7 @@ impl Vehicle {
         );
         s.steer_rad += s.steer_rate_radps * dt;
         if s.steer_rad.abs() > p.steer_max_rad {
-            s.steer_rad = s.steer_rad.clamp(-p.steer_max_rad, p.steer_max_rad);
+            s.steer_rad = limit(s.steer_rad, -p.steer_max_rad, p.steer_max_rad);
             s.steer_rate_radps = 0.0;
         }
         // Eq. (1)-(3), midpoint in theta.
@@ -208,7 +216,11 @@ impl Vehicle {
         s.y_m += dy * dt;
         s.theta_rad = wrap(s.theta_rad + w * dt);
         s.odometer_m += s.v_mps * dt;
-        s.fork_m = (s.fork_m + self.fork_speed_mps * dt).clamp(p.fork_min_m, p.fork_max_m);
+        s.fork_m = limit(
+            s.fork_m + self.fork_speed_mps * dt,
+            p.fork_min_m,
+            p.fork_max_m,
+        );
     }
 
     /// Stop at once (a collision in the simulator: the bumper hit something).

@@ -3,6 +3,7 @@
 //! vehicle's limits, NaN or infinite values refused and counted (DESIGN.md §3).
 
 use shared::config::Limits;
+use shared::geometry::limit;
 use shared::msg::{CommandMode, MotorCommand};
 
 /// Set-points for one bridge cycle.
@@ -69,13 +70,12 @@ impl Guard {
                 ..hold
             };
         }
-        let fork = c.fork_m.clamp(limits.fork_min_m, limits.fork_max_m);
+        // `limit`, not `clamp`: bounds from configuration never panic here.
+        let fork = limit(c.fork_m, limits.fork_min_m, limits.fork_max_m);
         self.fork_hold_m = Some(fork);
         Decision {
-            v_mps: c.v_mps.clamp(-limits.v_max_mps, limits.v_max_mps),
-            steer_rad: c
-                .steer_rad
-                .clamp(-limits.steer_max_rad, limits.steer_max_rad),
+            v_mps: limit(c.v_mps, -limits.v_max_mps, limits.v_max_mps),
+            steer_rad: limit(c.steer_rad, -limits.steer_max_rad, limits.steer_max_rad),
             fork_m: fork,
             fault_reset: c.fault_reset,
             live: true,
@@ -150,6 +150,24 @@ mod tests {
         );
         assert!(d.live);
         assert_eq!((d.v_mps, d.steer_rad, d.fork_m), (0.8, -1.3, 1.5));
+    }
+
+    /// Hole 9 (issue 11), `limits.fork_min_m = nan`. Before: the guard's
+    /// `fork_m.clamp(nan, 1.5)` panicked on the first fresh command (and the
+    /// config let the NaN through). After: the config refuses it (see
+    /// shared's vehicle tests) and the guard's limits cannot panic whatever
+    /// they are: a NaN bound is no bound, crossed bounds give the upper one.
+    #[test]
+    fn limits_from_a_bad_config_do_not_panic_the_guard() {
+        let mut g = Guard::new(150);
+        let mut l = limits();
+        l.fork_min_m = f64::NAN;
+        let d = g.decide(Some(&cmd(100 * MS, 0.5, 0.0, 0.7)), 110 * MS, &l, 0.0);
+        assert_eq!((d.v_mps, d.fork_m, d.live), (0.5, 0.7, true));
+        l.v_max_mps = f64::NAN;
+        l.fork_min_m = 2.0;
+        let d = g.decide(Some(&cmd(100 * MS, 0.5, 0.0, 0.7)), 110 * MS, &l, 0.0);
+        assert_eq!(d.fork_m, 1.5, "crossed bounds: the upper one");
     }
 
     #[test]

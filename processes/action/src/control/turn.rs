@@ -16,7 +16,7 @@
 
 use super::{Command, ControlParams, Limiter, Pose2};
 use shared::config::VehicleConfig;
-use shared::geometry::wrap;
+use shared::geometry::{limit, wrap};
 
 /// The radius about O_b that the body sweeps while turning at 0.95 full
 /// lock: the pivot's offset l / tan(delta), the far rear corner from the
@@ -86,7 +86,9 @@ impl Turn {
             };
         }
         let raw = Command {
-            v_mps: (K_TURN * e.abs()).clamp(p.v_min_mps, V_TURN_MPS.min(p.v_max_mps)),
+            // `limit`: a speed limit below v_min (a command's) is the cap,
+            // where `clamp` panicked (hole 9 of issue 11).
+            v_mps: limit(K_TURN * e.abs(), p.v_min_mps, V_TURN_MPS.min(p.v_max_mps)),
             steer_rad: -e.signum() * 0.95 * p.steer_max_rad,
         };
         TurnOutput {
@@ -130,6 +132,23 @@ mod tests {
             travel = travel.max(pose.x.hypot(pose.y));
         }
         (pose, travel, false)
+    }
+
+    /// Hole 9 (issue 11), `control.v_min_mps` above a command's speed limit.
+    /// Before: `(K_TURN |e|).clamp(v_min 0.05, v_max 0.01)` panicked
+    /// ("min > max") in the action process. After: the cap wins, the wheel
+    /// turns no faster than the command's limit.
+    #[test]
+    fn a_speed_limit_below_v_min_caps_the_turn_and_does_not_panic() {
+        let mut p = params();
+        p.v_max_mps = 0.01;
+        let mut t = Turn::new(3.0);
+        let mut top: f64 = 0.0;
+        for _ in 0..100 {
+            let o = t.step(&p, Pose2::new(0.0, 0.0, 0.0), Some(-1.2), p.period_s);
+            top = top.max(o.command.v_mps.abs());
+        }
+        assert!(top > 0.0 && top <= 0.01, "{top}");
     }
 
     #[test]
