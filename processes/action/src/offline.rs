@@ -571,9 +571,13 @@ pub fn simulate(args: &SimulateArgs) -> anyhow::Result<Summary> {
         .with_context(|| format!("loading {}", args.config.display()))?;
     if let Some(g) = &args.gains {
         apply_gains(&mut cfg, g)?;
+        // The file's rules hold for the overrides too (v_min below v_max:
+        // collision avoidance's clamp panicked on --gains v_min_mps=5).
+        let src = shared::config::Source::read(&args.config)?;
+        cfg.validate(&src).context("with --gains")?;
     }
-    if !(args.duration.is_finite() && args.duration > 0.0) {
-        bail!("--duration must be positive");
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 86_400.0) {
+        bail!("--duration must be a number of seconds in (0, 86400]");
     }
     let setup = args.setup(&cfg);
     let result = run(&cfg, &setup)?;
@@ -1079,6 +1083,46 @@ mod tests {
         assert!(parse_point("3,4deg").is_err());
         assert!(parse_disk("1,1,0").is_err());
         assert_eq!(parse_disk("1,1,0.3").unwrap().r_m, 0.3);
+    }
+
+    /// `--gains` overrides obey the rules of vehicle.toml, and the error
+    /// names the key and its line (before: only the control parameters'
+    /// cross-checks ran, without a line). `--duration 1e300` saturated to
+    /// u64::MAX microseconds: a run that never ended unless the goal was
+    /// reached, its trajectory growing; now at most a day.
+    #[test]
+    fn gains_that_break_the_config_rules_are_an_error_not_a_panic() {
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            args: SimulateArgs,
+        }
+        let file =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
+        let parse = |gains: &str, duration: &str| {
+            <Cli as clap::Parser>::try_parse_from([
+                "simulate",
+                "--law",
+                "avoid",
+                "--to",
+                "3,0.5,0",
+                "--gains",
+                gains,
+                "--duration",
+                duration,
+                "--config",
+                file.to_str().unwrap(),
+            ])
+            .unwrap()
+            .args
+        };
+        let e = simulate(&parse("v_min_mps=5", "5")).unwrap_err();
+        assert!(
+            format!("{e:#}").contains("key `control.v_min_mps`"),
+            "{e:#}"
+        );
+        let e = simulate(&parse("kappa=12", "1e300")).unwrap_err();
+        assert!(e.to_string().contains("--duration"), "{e}");
     }
 
     #[test]

@@ -172,17 +172,27 @@ impl ActionCore {
         self.command_with(goal, ActionLimits::NONE)
     }
 
-    /// A new command with its speed limit and fork set-point.
+    /// A new command with its speed limit and fork set-point. A command the
+    /// laws cannot run (a speed limit below control.v_min_mps, a path that is
+    /// not one) is refused with the reason and changes nothing.
     pub fn command_with(&mut self, goal: &ActionGoal, limits: ActionLimits) -> anyhow::Result<()> {
-        self.params = self.base.clone();
+        let mut params = self.base.clone();
         if let Some(v) = limits.v_max_mps.filter(|v| v.is_finite() && *v > 0.0) {
-            self.params.v_max_mps = v.min(self.base.v_max_mps);
+            // The laws keep a moving vehicle at v_min or above: a cap below it
+            // has no speed that obeys both (the clamps of the turn and of
+            // collision avoidance panicked on it).
+            anyhow::ensure!(
+                v >= self.base.v_min_mps,
+                "speed limit {v} m/s is below control.v_min_mps = {} m/s",
+                self.base.v_min_mps
+            );
+            params.v_max_mps = v.min(self.base.v_max_mps);
         }
-        self.fork_m = limits.fork_m.filter(|f| f.is_finite());
-        self.active = match goal {
+        let mut fork_m = limits.fork_m.filter(|f| f.is_finite());
+        let active = match goal {
             ActionGoal::Idle => Active::Idle,
             ActionGoal::Fork { height_m } => {
-                self.fork_m = Some(*height_m);
+                fork_m = Some(*height_m);
                 Active::Fork(*height_m)
             }
             ActionGoal::Turn { heading } => Active::Turn(crate::control::turn::Turn::new(*heading)),
@@ -194,6 +204,7 @@ impl ActionCore {
             }
             ActionGoal::Avoid { goal } => Active::Avoid(CollisionAvoidance::new(*goal)),
         };
+        (self.params, self.fork_m, self.active) = (params, fork_m, active);
         Ok(())
     }
 
@@ -471,6 +482,8 @@ fn run_loop(
         .map_err(|e| anyhow::anyhow!("waitset pose: {e:?}"))?;
     let mut error: Option<anyhow::Error> = None;
     let (mut running, mut status_seq) = (shared::msg::ActionCommand::default(), 0u64);
+    // The last command refused (logged once, not again when republished).
+    let (mut refused_seq, mut refused) = (0u64, 0u64);
     let mut last_step = 0u64;
     let now_ns_since = |t: u64| shared::clock::now_ns().saturating_sub(t);
     let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
@@ -493,18 +506,29 @@ fn run_loop(
             if fixed.is_none()
                 && let Some(c) = command_sub.latest()?
                 && c.seq != running.seq
+                && c.seq != refused_seq
             {
-                match goal_of(&c) {
-                    Ok(goal) => {
+                // A command that cannot be run is refused, never a crash: the
+                // topic keeps it (history 1) for the next action process, so
+                // a crash would be a crash loop. The vehicle stands.
+                match goal_of(&c).and_then(|goal| core.command_with(&goal, limits_of(&c))) {
+                    Ok(()) => {
                         tracing::info!(
                             "action command {}: {:?}",
                             c.seq,
                             ActionMode::from_u8(c.mode)
                         );
-                        core.command_with(&goal, limits_of(&c))?;
                         running = c;
                     }
-                    Err(e) => tracing::warn!("action command {} refused: {e:#}", c.seq),
+                    Err(e) => {
+                        refused_seq = c.seq;
+                        refused += 1;
+                        tracing::warn!(
+                            "action command {} refused ({refused} so far): {e:#}; standing",
+                            c.seq
+                        );
+                        core.command(&ActionGoal::Idle)?;
+                    }
                 }
             }
             // Order: odometry, then the fix, then the scan (placed with the
@@ -622,6 +646,46 @@ mod tests {
         bad.valid = false;
         core.on_pose(bad);
         assert_eq!(core.tick(late + 1).0.v_mps, 0.0);
+    }
+
+    /// Hole 9 (issue 11), the poison pill. Before: an action command whose
+    /// speed limit (0.01 m/s) is below control.v_min_mps (0.05) was taken,
+    /// the next step's clamp in the turn (and in collision avoidance)
+    /// panicked, and the command, kept by the topic's history, was handed to
+    /// every restarted action process: a crash loop. After: `command_with`
+    /// refuses it and keeps the running action; the process loop logs it,
+    /// counts it and stands (the e2e test tests/malformed.rs runs it live).
+    #[test]
+    fn a_speed_limit_below_v_min_is_refused_and_changes_nothing() {
+        let cfg = vehicle_config();
+        let mut core = ActionCore::new(&cfg).unwrap();
+        let t0 = 1_000_000_000;
+        core.on_pose(pose(t0, 0.0, 0.0, 0.0));
+        let goal = ActionGoal::Configuration {
+            goal: Pose2::new(5.0, 0.0, 0.0),
+            direction: None,
+        };
+        core.command(&goal).unwrap();
+        for mode in [
+            shared::msg::ActionMode::Turn,
+            shared::msg::ActionMode::Avoid,
+        ] {
+            let c = shared::msg::ActionCommand {
+                seq: 7,
+                mode: mode as u8,
+                goal_x_m: 1.0,
+                goal_theta_rad: 3.0,
+                v_max_mps: 0.01,
+                ..Default::default()
+            };
+            let e = goal_of(&c)
+                .and_then(|g| core.command_with(&g, limits_of(&c)))
+                .unwrap_err();
+            assert!(e.to_string().contains("below control.v_min_mps"), "{e}");
+        }
+        let (m, _) = core.tick(t0 + 50_000_000);
+        assert!(m.v_mps > 0.0, "the configuration goal still runs: {m:?}");
+        assert_eq!(core.params().v_max_mps, cfg.limits.v_max_mps);
     }
 
     #[test]

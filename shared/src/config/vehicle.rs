@@ -500,6 +500,15 @@ impl VehicleConfig {
                 ),
             ));
         }
+        // Collision avoidance's barrier caps the speed at what it can brake
+        // from: its rate may not exceed accel_max / v_max.
+        let lam_max = l.accel_max_mps2 / l.v_max_mps;
+        if self.control.avoid_lambda_per_s > lam_max + 1e-12 {
+            return Err(src.invalid(
+                "control.avoid_lambda_per_s",
+                format!("must not exceed limits.accel_max_mps2 / limits.v_max_mps = {lam_max:.3}"),
+            ));
+        }
         if self.mission.carry_height_m > l.fork_max_m {
             return Err(src.invalid(
                 "mission.carry_height_m",
