@@ -125,7 +125,8 @@ pub struct VehicleState {
     /// Set-points the bridge wrote in its last cycle (after clamping / deadline).
     pub setpoint_v_mps: f64,
     pub setpoint_steer_rad: f64,
-    /// Bridge counters: commands refused (NaN, infinite), stale cycles, serial errors.
+    /// Bridge counters: commands refused (malformed: NaN, infinite, unknown
+    /// mode, bad bool byte), stale cycles, serial errors.
     pub refused_commands: u32,
     pub stale_cycles: u32,
     pub link_errors: u32,

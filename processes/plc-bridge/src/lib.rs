@@ -63,6 +63,8 @@ struct Bridge {
     safe_stop: bool,
     /// The last command written: (seq, stamp, source stamp, written).
     written: Option<(u64, u64, u64, u64)>,
+    /// Motor commands the port refused as malformed (shared::validate).
+    port_refused: u32,
 }
 
 impl Bridge {
@@ -81,6 +83,7 @@ impl Bridge {
             fork_m: 0.0,
             safe_stop: false,
             written: None,
+            port_refused: 0,
         }
     }
 
@@ -99,7 +102,15 @@ impl Bridge {
         while mesh.running() {
             // A new command is written at once (latency); the cycle writes the
             // heartbeat and reads the inputs whether or not commands come.
+            let refused = commands.refused();
             let fresh = commands.latest()?;
+            if commands.refused() != refused {
+                // A malformed command (refused by the port): hold at once, as
+                // the guard does for a NaN one, rather than go on with the
+                // last good command until its deadline.
+                self.commands = guard::Selector::default();
+                self.port_refused = commands.refused().min(u32::MAX.into()) as u32;
+            }
             let new_command = fresh.is_some();
             if let Some(c) = fresh {
                 self.commands.offer(c);
@@ -269,7 +280,7 @@ impl Bridge {
             ready: i.status & status::DRIVE_READY != 0,
             setpoint_v_mps: d.v_mps,
             setpoint_steer_rad: d.steer_rad,
-            refused_commands: self.guard.refused,
+            refused_commands: self.guard.refused.saturating_add(self.port_refused),
             stale_cycles: self.guard.stale_cycles,
             link_errors: self.link_errors,
             command_seq: self.written.map_or(0, |w| w.0),
