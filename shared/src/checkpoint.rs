@@ -28,6 +28,15 @@ pub fn clear(state_dir: &Path, domain: &Domain) {
     }
 }
 
+/// What a checkpoint must hold to be taken: its values consistent with each
+/// other and within what the process can count on from them (a seq that
+/// cannot overflow when counted on, a count that cannot underflow). A file
+/// that decodes but breaks a rule is refused like one that does not decode:
+/// the process starts fresh.
+pub trait Consistent {
+    fn check(&self) -> Result<(), String>;
+}
+
 pub struct Checkpoint {
     path: PathBuf,
     last: Vec<u8>,
@@ -46,8 +55,9 @@ impl Checkpoint {
     }
 
     /// The checkpoint a predecessor left, if any. One that cannot be read or
-    /// decoded is reported and ignored (the process starts fresh).
-    pub fn load<T: DeserializeOwned>(&mut self) -> Option<T> {
+    /// decoded, or that is not [`Consistent`], is reported and ignored (the
+    /// process starts fresh).
+    pub fn load<T: DeserializeOwned + Consistent>(&mut self) -> Option<T> {
         let bytes = match std::fs::read(&self.path) {
             Ok(b) => b,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return None,
@@ -56,11 +66,20 @@ impl Checkpoint {
                 return None;
             }
         };
-        match postcard::from_bytes(&bytes) {
-            Ok(v) => {
-                self.last = bytes;
-                Some(v)
-            }
+        match postcard::from_bytes::<T>(&bytes) {
+            Ok(v) => match v.check() {
+                Ok(()) => {
+                    self.last = bytes;
+                    Some(v)
+                }
+                Err(why) => {
+                    tracing::warn!(
+                        "checkpoint {} is inconsistent ({why}); starting fresh",
+                        self.path.display()
+                    );
+                    None
+                }
+            },
             Err(e) => {
                 tracing::warn!(
                     "checkpoint {} is not readable ({e}); starting fresh",
@@ -98,6 +117,16 @@ mod tests {
         name: String,
     }
 
+    impl Consistent for S {
+        fn check(&self) -> Result<(), String> {
+            if self.step < 100 {
+                Ok(())
+            } else {
+                Err(format!("step {} of 100", self.step))
+            }
+        }
+    }
+
     #[test]
     fn saves_on_change_and_loads_back() {
         let root = std::env::temp_dir().join(format!("fm_ckpt_{}", std::process::id()));
@@ -116,6 +145,14 @@ mod tests {
         assert_eq!(again.load::<S>(), Some(v));
         // A corrupt file is ignored, not a crash.
         std::fs::write(again.path(), [0xff, 0xff, 0xff]).unwrap();
+        assert_eq!(Checkpoint::new(&root, &domain, "seq").load::<S>(), None);
+        // So is one that decodes but is not consistent.
+        let mut c = Checkpoint::new(&root, &domain, "seq");
+        c.save(&S {
+            step: 1000,
+            name: String::new(),
+        })
+        .unwrap();
         assert_eq!(Checkpoint::new(&root, &domain, "seq").load::<S>(), None);
         clear(&root, &domain);
         assert!(!dir(&root, &domain).exists());

@@ -52,6 +52,74 @@ pub struct Resume {
     reason: String,
 }
 
+/// Counters of a checkpoint may be at most this: room to count on.
+const HALF_U32: u32 = u32::MAX / 2;
+
+impl shared::checkpoint::Consistent for Resume {
+    /// The counts agree (every accepted task is done, running, queued or
+    /// failed: `cancel` subtracts the running and queued ones from the total
+    /// and underflowed when it was below them), the running task's steps fit
+    /// a plan message and are finite, and the counters have room to count on.
+    fn check(&self) -> Result<(), String> {
+        let running = u32::from(self.running.is_some());
+        let owed = (self.queue.len() as u64) + u64::from(running) + u64::from(self.tasks_done);
+        if u64::from(self.tasks_total) < owed {
+            return Err(format!(
+                "tasks_total {} is below the {} done, running and queued",
+                self.tasks_total, owed
+            ));
+        }
+        for (what, v) in [
+            ("next_id", self.next_id),
+            ("tasks_total", self.tasks_total),
+            ("replans", self.replans),
+            ("revision", self.revision),
+            ("seen_replans", self.seen_replans),
+            ("seen_completed", self.seen_completed),
+        ] {
+            if v > HALF_U32 {
+                return Err(format!("{what} {v} leaves no room to count on"));
+            }
+        }
+        if let Some(r) = &self.running {
+            if r.id == 0 || r.id >= self.next_id {
+                return Err(format!(
+                    "running task {} with next id {}",
+                    r.id, self.next_id
+                ));
+            }
+            if r.steps.is_empty()
+                || r.steps.len() > msg::MAX_STEPS
+                || r.resume_step >= r.steps.len()
+            {
+                return Err(format!(
+                    "running task with {} steps, resuming at {}",
+                    r.steps.len(),
+                    r.resume_step
+                ));
+            }
+            for (i, st) in r.steps.iter().enumerate() {
+                let finite = |v: f64| v.is_finite();
+                if st.via.len() > msg::MAX_VIA_POINTS
+                    || !st.via.iter().all(|v| finite(v.x) && finite(v.y))
+                    || !(finite(st.goal.x) && finite(st.goal.y) && finite(st.goal.theta))
+                    || st.fork_m.is_infinite()
+                    || !(finite(st.length_m) && st.length_m >= 0.0)
+                    || ![
+                        msg::direction::AUTO,
+                        msg::direction::FORWARD,
+                        msg::direction::BACKWARD,
+                    ]
+                    .contains(&st.direction)
+                {
+                    return Err(format!("step {i} of the running task is not a plan step"));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Everything the deliberative layer decides, apart from I/O.
 pub struct Deliberative {
     pub planner: TaskPlanner,
@@ -181,12 +249,12 @@ impl Deliberative {
     pub fn cancel(&mut self) {
         if let Some(r) = self.running.take() {
             tracing::warn!("task {} cancelled", r.id);
-            self.tasks_total -= 1;
+            self.tasks_total = self.tasks_total.saturating_sub(1);
             // Where the pallet ends up is not known: the operator will say.
             self.status = PlanStatus::Cancelled;
             self.revision += 1;
         }
-        self.tasks_total -= self.queue.len() as u32;
+        self.tasks_total = self.tasks_total.saturating_sub(self.queue.len() as u32);
         self.queue.clear();
         self.changed = true;
     }
@@ -624,6 +692,45 @@ mod tests {
         assert_eq!(p.steps(), p1.steps());
         // A second copy of the mission's task is not queued again.
         assert_eq!(p.tasks_total, 1);
+    }
+
+    /// Hole 9 (issue 11), a checkpoint with `tasks_total` below the queue
+    /// length. Before: it was taken as it was, and the next cancel's
+    /// `tasks_total -= queue.len()` underflowed (a panic in debug builds, a
+    /// total of ~4 billion tasks in release). After: `Checkpoint::load`
+    /// refuses it (the process starts fresh, with a log line), and cancel
+    /// cannot underflow.
+    #[test]
+    fn a_checkpoint_whose_counts_disagree_is_refused() {
+        use shared::checkpoint::Consistent;
+        let mut d = core();
+        d.submit(paper_task()).unwrap();
+        d.submit(TaskSpec {
+            pallet: "P1".into(),
+            from: "drop".into(),
+            to: "pickup".into(),
+        })
+        .unwrap();
+        d.poll(1).unwrap();
+        let mut r = d.resume_point();
+        r.check().unwrap();
+        r.tasks_total = 0;
+        assert!(r.check().unwrap_err().contains("tasks_total 0 is below"));
+        let dir = std::env::temp_dir().join(format!("fm_delib_bad_{}", std::process::id()));
+        let domain = Domain {
+            prefix: "fm_t_".into(),
+        };
+        Checkpoint::new(&dir, &domain, "deliberative")
+            .save(&r)
+            .unwrap();
+        let loaded = Checkpoint::new(&dir, &domain, "deliberative").load::<Resume>();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(loaded.is_none(), "an inconsistent checkpoint is not taken");
+        // Even when resumed from without the check, a cancel does not underflow.
+        let mut fresh = core();
+        fresh.resume_from(r);
+        fresh.cancel();
+        assert_eq!(fresh.poll(2).unwrap().tasks_total, 0);
     }
 
     fn postcard_roundtrip(r: &Resume) -> Resume {

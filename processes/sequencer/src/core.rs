@@ -297,7 +297,7 @@ impl Sequencer {
         self.operator_seq = r.operator_seq;
         // Well past the last saved seq: the predecessor may have published
         // commands after its last checkpoint.
-        self.command.seq = r.command_seq + RESUME_SEQ_GAP;
+        self.command.seq = r.command_seq.saturating_add(RESUME_SEQ_GAP);
         self.paused_by_operator = r.paused_by_operator;
         let state = SeqState::from_u8(r.state);
         if r.fault_safety {
@@ -830,13 +830,19 @@ impl Sequencer {
         }
     }
 
+    /// Via points of a step (the port refuses a count over capacity; this
+    /// never indexes past the array whatever the count).
+    fn via_count(step: &PlanStep) -> usize {
+        usize::from(step.via_count).min(MAX_VIA_POINTS)
+    }
+
     fn via(step: &PlanStep, i: usize) -> (f64, f64) {
-        let i = i.min(usize::from(step.via_count).saturating_sub(1));
+        let i = i.min(Self::via_count(step).saturating_sub(1));
         (step.via_x_m[i], step.via_y_m[i])
     }
 
     fn last_via(step: &PlanStep) -> usize {
-        usize::from(step.via_count).saturating_sub(1)
+        Self::via_count(step).saturating_sub(1)
     }
 
     /// The heading to the next via point when it lies behind a vehicle that
@@ -901,7 +907,7 @@ impl Sequencer {
         };
         let base = self.via_index.min(Self::last_via(step));
         self.path_base = base;
-        let n = (usize::from(step.via_count) - base).min(MAX_VIA_POINTS - 1);
+        let n = (Self::via_count(step) - base).min(MAX_VIA_POINTS - 1);
         self.issue(now_ns, ActionMode::Path, |c| {
             c.direction = step.direction;
             c.via_count = (n + 1) as u16;

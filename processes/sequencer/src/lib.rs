@@ -6,5 +6,6 @@
 pub mod core;
 pub mod fsm;
 pub mod process;
+pub mod resume;
 
 pub use process::run;
