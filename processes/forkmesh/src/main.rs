@@ -3,6 +3,7 @@
 //! `forkmesh drive` jogs the vehicle by hand. One binary guarantees that every
 //! process was built from the same message layouts.
 
+mod args;
 mod drive;
 mod mission;
 mod operator;

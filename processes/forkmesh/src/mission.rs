@@ -29,6 +29,10 @@ use summary::{End, Host, Recorder, Restart, RunInfo, SensorPeriods, Summary};
 const TICK: Duration = Duration::from_millis(20);
 
 pub fn run(args: UpArgs) -> Result<()> {
+    // Before anything starts (`Duration::from_secs_f64(inf)` panicked later,
+    // with the mesh up).
+    let timeout = crate::args::seconds(&args.timeout_s.to_string())
+        .map_err(|e| anyhow::anyhow!("--timeout-s: {e}"))?;
     let mission_file = args.mission.clone().context("no --mission given")?;
     let mission = Mission::load(&mission_file)?;
     let map_file = args.map.clone().or_else(|| mission.map.clone());
@@ -82,7 +86,7 @@ pub fn run(args: UpArgs) -> Result<()> {
         &mission,
         &stop,
         &supervisor,
-        Duration::from_secs_f64(args.timeout_s.max(0.0)),
+        Duration::from_secs_f64(timeout),
     );
     let loadavg_end = loadavg();
     // Our ports go before the supervisor removes the domain's files.

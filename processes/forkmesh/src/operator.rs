@@ -26,7 +26,7 @@ pub struct TaskArgs {
     #[arg(long)]
     pub cancel: bool,
     /// How long to wait for the deliberative layer's answer, s.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = crate::args::seconds)]
     pub wait_s: f64,
 }
 

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 #[derive(clap::Args, Debug)]
 pub struct WatchArgs {
     /// Stop after this many seconds (default: until Ctrl-C).
-    #[arg(long = "for")]
+    #[arg(long = "for", value_parser = crate::args::seconds)]
     pub duration_s: Option<f64>,
 }
 
