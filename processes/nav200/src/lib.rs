@@ -61,6 +61,30 @@ struct Driver {
     log: shared::stats::PublishLog,
 }
 
+/// Read and drop what arrives until the line has been quiet for `quiet`
+/// (zero: only what is there now), for at most `cap`. Returns the bytes
+/// dropped.
+fn drain(line: &mut Line, quiet: Duration, cap: Duration) -> Result<usize> {
+    let start = Instant::now();
+    let mut last = Instant::now();
+    let mut dropped = 0;
+    let mut buf = [0u8; 256];
+    loop {
+        let (bytes, _) = line.read_chunk(&mut buf, quiet.min(Duration::from_millis(10)))?;
+        if bytes.is_empty() {
+            if last.elapsed() >= quiet || start.elapsed() >= cap {
+                return Ok(dropped);
+            }
+        } else {
+            dropped += bytes.len();
+            last = Instant::now();
+            if start.elapsed() >= cap {
+                return Ok(dropped);
+            }
+        }
+    }
+}
+
 /// The pose of O_b from the unit's own pose: vehicle ∘ mount = unit.
 pub fn vehicle_pose(unit: Pose2, mount: &Mount) -> Pose2 {
     let theta = wrap(unit.theta - mount.theta_rad);
@@ -119,6 +143,16 @@ impl Driver {
 
     /// Send one request and wait for its answer (one outstanding request at a
     /// time, as the unit expects).
+    ///
+    /// The NAV200's answers carry no sequence number: an answer that comes
+    /// after its request timed out would be read as the answer to the next
+    /// request, and stamped when it was read, so an old position would look
+    /// fresh. So: before a request, whatever the line and the parser still
+    /// hold is dropped; after a timeout, the line is drained until it has
+    /// been quiet for a poll period (the late answer, if it comes, comes
+    /// then) and the parser is reset. An answer later than that is not told
+    /// apart (the protocol cannot); the unit is then silent, not late, and
+    /// the session re-initialises after `device_timeout_ms`.
     fn transact(
         &mut self,
         line: &mut Line,
@@ -126,6 +160,11 @@ impl Driver {
         req: &Request,
         base: u32,
     ) -> Result<Reply> {
+        let stale = drain(line, Duration::ZERO, Duration::ZERO)?;
+        if stale > 0 {
+            tracing::debug!("NAV200: {stale} stale bytes dropped before {req:?}");
+        }
+        parser.reset();
         line.write_all(&req.encode())?;
         let deadline = Instant::now() + self.poll.min(self.timeout).max(Duration::from_millis(50));
         let mut buf = [0u8; 256];
@@ -145,7 +184,12 @@ impl Driver {
                 }
             }
         }
-        bail!("no answer to {req:?}")
+        let quiet = self.poll.max(Duration::from_millis(50));
+        // At most two quiet periods: a unit that chatters on must not stop
+        // the heartbeat (the loop beats between requests).
+        let late = drain(line, quiet, 2 * quiet)?;
+        parser.reset();
+        bail!("no answer to {req:?} ({late} late bytes dropped)")
     }
 
     fn publish(&mut self, poses: &Pub<Pose>, p: &Position, stamp_ns: u64) -> Result<()> {
@@ -192,6 +236,100 @@ impl Driver {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared::protocol::nav200::{Position, Reply};
+    use std::io::{Read, Write};
+
+    fn driver() -> Driver {
+        Driver {
+            mount: Mount {
+                x_m: 0.0,
+                y_m: 0.0,
+                theta_rad: 0.0,
+            },
+            poll: Duration::from_millis(100),
+            timeout: Duration::from_millis(1000),
+            seq: 0,
+            dropped: 0,
+            last_stamp: 0,
+            decode_errors: 0,
+            log: shared::stats::PublishLog::new("test", Duration::from_secs(10)),
+        }
+    }
+
+    fn fix(x_mm: i32) -> Position {
+        Position {
+            x_mm,
+            y_mm: 0,
+            heading: 0,
+            quality: 90,
+            reflectors: 4,
+        }
+    }
+
+    /// Hole 8 (issue 11). The unit (played here on a pseudo-terminal with
+    /// the emulator's codec) answers the first position request 150 ms late,
+    /// after the driver's 100 ms timeout, and the second one at once.
+    /// Before: the driver kept the late answer (fix A) and returned it for
+    /// the second request, stamped with that later read: an old pose that
+    /// looked fresh. After: the late answer is drained after the timeout and
+    /// the second request gets its own answer (fix B), stamped after it was
+    /// sent.
+    #[test]
+    fn a_late_answer_is_not_taken_for_the_next_request() {
+        let (mut unit, device) = serialport::TTYPort::pair().expect("a pseudo-terminal pair");
+        let path = serialport::SerialPort::name(&device).expect("the device side's name");
+        let mut line = Line::open(&PortSpec::new(
+            std::path::Path::new(&path),
+            19_200,
+            serialport::Parity::None,
+        ))
+        .unwrap();
+        // The unit's side stays open until the driver has read (a closed
+        // master side hangs the line up, pending bytes and all).
+        let (done, finished) = std::sync::mpsc::channel::<()>();
+        let answers = std::thread::spawn(move || {
+            let _ = serialport::SerialPort::set_timeout(&mut unit, Duration::from_millis(10));
+            let mut requests = TelegramParser::for_requests();
+            let (mut n, mut buf, start) = (0, [0u8; 64], Instant::now());
+            while n < 2 && start.elapsed() < Duration::from_secs(5) {
+                if let Ok(k) = unit.read(&mut buf) {
+                    requests.push(&buf[..k]);
+                }
+                while let Some(t) = requests.next_telegram() {
+                    assert_eq!((t.mode, t.func), (b'P', b'P'));
+                    n += 1;
+                    let reply = if n == 1 {
+                        std::thread::sleep(Duration::from_millis(150));
+                        Reply::Position(fix(1000))
+                    } else {
+                        Reply::Position(fix(2000))
+                    };
+                    unit.write_all(&reply.encode()).unwrap();
+                }
+            }
+            let _ = finished.recv_timeout(Duration::from_secs(5));
+            n
+        });
+        let mut d = driver();
+        let mut parser = TelegramParser::for_replies();
+        assert!(
+            d.transact(&mut line, &mut parser, &Request::GetPosition, 0)
+                .is_err()
+        );
+        let sent = shared::clock::now_ns();
+        let second = d
+            .transact(&mut line, &mut parser, &Request::GetPosition, 0)
+            .unwrap();
+        assert_eq!(
+            second,
+            Reply::Position(fix(2000)),
+            "the late fix A was taken"
+        );
+        assert!(d.last_stamp > sent);
+        done.send(()).unwrap();
+        assert_eq!(answers.join().unwrap(), 2);
+        drop(device);
+    }
 
     #[test]
     fn mount_offset_round_trips() {
