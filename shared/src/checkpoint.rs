@@ -37,6 +37,19 @@ pub trait Consistent {
     fn check(&self) -> Result<(), String>;
 }
 
+/// A checkpoint's bytes (postcard).
+pub fn encode<T: Serialize>(value: &T) -> std::io::Result<Vec<u8>> {
+    postcard::to_stdvec(value).map_err(std::io::Error::other)
+}
+
+/// A checkpoint from its bytes, if they decode and it is [`Consistent`];
+/// else why not ("not readable (...)", "inconsistent (...)").
+pub fn decode<T: DeserializeOwned + Consistent>(bytes: &[u8]) -> Result<T, String> {
+    let v: T = postcard::from_bytes(bytes).map_err(|e| format!("not readable ({e})"))?;
+    v.check().map_err(|why| format!("inconsistent ({why})"))?;
+    Ok(v)
+}
+
 pub struct Checkpoint {
     path: PathBuf,
     last: Vec<u8>,
@@ -66,23 +79,14 @@ impl Checkpoint {
                 return None;
             }
         };
-        match postcard::from_bytes::<T>(&bytes) {
-            Ok(v) => match v.check() {
-                Ok(()) => {
-                    self.last = bytes;
-                    Some(v)
-                }
-                Err(why) => {
-                    tracing::warn!(
-                        "checkpoint {} is inconsistent ({why}); starting fresh",
-                        self.path.display()
-                    );
-                    None
-                }
-            },
-            Err(e) => {
+        match decode::<T>(&bytes) {
+            Ok(v) => {
+                self.last = bytes;
+                Some(v)
+            }
+            Err(why) => {
                 tracing::warn!(
-                    "checkpoint {} is not readable ({e}); starting fresh",
+                    "checkpoint {} is {why}; starting fresh",
                     self.path.display()
                 );
                 None
@@ -92,7 +96,7 @@ impl Checkpoint {
 
     /// Write `value` if it differs from what was last written.
     pub fn save<T: Serialize>(&mut self, value: &T) -> std::io::Result<bool> {
-        let bytes = postcard::to_stdvec(value).map_err(std::io::Error::other)?;
+        let bytes = encode(value)?;
         if bytes == self.last {
             return Ok(false);
         }

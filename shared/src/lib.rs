@@ -5,6 +5,8 @@
 pub mod checkpoint;
 pub mod clock;
 pub mod config;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod geometry;
 pub mod ipc;
 pub mod logging;

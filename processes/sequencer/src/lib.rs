@@ -5,6 +5,8 @@
 
 pub mod core;
 pub mod fsm;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod process;
 pub mod resume;
 
