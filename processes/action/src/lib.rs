@@ -5,6 +5,8 @@
 //! reflexive/motor_command), and `forkmesh simulate` ([`offline`]).
 
 pub mod control;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod offline;
 pub mod process;
 pub mod scan_synth;

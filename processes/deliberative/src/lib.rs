@@ -3,6 +3,8 @@
 //! process that takes tasks, publishes deliberative/plan, replans on the
 //! sequencer's timeout and follows the progress ([`process`]).
 
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod planner;
 pub mod process;
 pub mod tasks;

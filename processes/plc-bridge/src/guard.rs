@@ -170,6 +170,34 @@ mod tests {
         assert_eq!(d.fork_m, 1.5, "crossed bounds: the upper one");
     }
 
+    /// Any valid command (set-points far outside the limits, any age, any
+    /// mode) gives set-points within the shipped limits, zero when stale.
+    #[test]
+    fn any_valid_command_gives_set_points_within_the_limits() {
+        let l = shared::fuzz::vehicle_config().limits;
+        arbtest::arbtest(|u| {
+            let mut g = Guard::new(150);
+            let mut now = 1_000 * MS;
+            for _ in 0..u.int_in_range(1..=20)? {
+                now += u64::from(u.int_in_range(0..=400u32)?) * MS;
+                let age = u64::from(u.int_in_range(0..=300u32)?) * MS;
+                let c = shared::fuzz::motor_command(u, now.saturating_sub(age))?;
+                let d = g.decide(Some(&c), now, &l, shared::fuzz::num(u, -1.0, 3.0)?);
+                assert!(d.v_mps.abs() <= l.v_max_mps && d.steer_rad.abs() <= l.steer_max_rad);
+                assert!(d.v_mps.is_finite() && d.steer_rad.is_finite() && d.fork_m.is_finite());
+                if d.live {
+                    assert!((l.fork_min_m..=l.fork_max_m).contains(&d.fork_m), "{d:?}");
+                } else {
+                    assert_eq!((d.v_mps, d.steer_rad), (0.0, 0.0));
+                }
+                assert_eq!(d.live, age <= 150 * MS, "{d:?}");
+            }
+            Ok(())
+        })
+        .budget_ms(1000)
+        .run();
+    }
+
     #[test]
     fn stale_commands_give_zero_and_hold_the_fork() {
         let mut g = Guard::new(150);
