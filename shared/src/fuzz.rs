@@ -604,6 +604,29 @@ pub fn payloads(u: &mut Unstructured) -> Result<()> {
     }
 }
 
+/// Run `property` with arbtest for `budget_ms` (a `cargo test` of the
+/// property) and report on stderr how many inputs it tried: the figures of
+/// docs/validation.md (`cargo test ... -- --nocapture`).
+pub fn run_for(
+    name: &str,
+    budget_ms: u64,
+    mut property: impl FnMut(&mut Unstructured) -> Result<()>,
+) {
+    let mut count = 0u64;
+    let start = std::time::Instant::now();
+    arbtest::arbtest(|u| {
+        count += 1;
+        property(u)
+    })
+    .budget_ms(budget_ms)
+    .run();
+    let s = start.elapsed().as_secs_f64();
+    eprintln!(
+        "fuzz {name}: {count} inputs in {s:.1} s ({:.0}/s)",
+        count as f64 / s
+    );
+}
+
 // Valid messages with arbitrary content, for the properties of the
 // processes' cores (sequencer, deliberative, action, bridge): structured, so
 // that they reach the logic behind the checks.
@@ -890,26 +913,26 @@ mod tests {
     // Budgets: the whole set runs in a few seconds of a debug build.
     #[test]
     fn scip_codec_properties() {
-        arbtest::arbtest(scip).budget_ms(1500).run();
+        run_for("scip", 1500, scip);
     }
 
     #[test]
     fn nav200_codec_properties() {
-        arbtest::arbtest(nav200).budget_ms(1500).run();
+        run_for("nav200", 1500, nav200);
     }
 
     #[test]
     fn plc_codec_properties() {
-        arbtest::arbtest(plc).budget_ms(1500).run();
+        run_for("plc", 1500, plc);
     }
 
     #[test]
     fn config_loader_properties() {
-        arbtest::arbtest(config).budget_ms(3000).run();
+        run_for("config", 3000, config);
     }
 
     #[test]
     fn payload_validation_properties() {
-        arbtest::arbtest(payloads).budget_ms(2000).run();
+        run_for("payloads", 2000, payloads);
     }
 }

@@ -58,6 +58,6 @@ mod tests {
 
     #[test]
     fn the_core_takes_any_valid_input() {
-        arbtest::arbtest(commands).budget_ms(3000).run();
+        shared::fuzz::run_for("action commands", 3000, commands);
     }
 }

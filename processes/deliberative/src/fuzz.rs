@@ -116,11 +116,11 @@ mod tests {
 
     #[test]
     fn the_layer_takes_any_valid_input() {
-        arbtest::arbtest(inputs).budget_ms(2000).run();
+        shared::fuzz::run_for("deliberative inputs", 2000, inputs);
     }
 
     #[test]
     fn any_checkpoint_is_refused_or_resumes() {
-        arbtest::arbtest(checkpoint).budget_ms(2000).run();
+        shared::fuzz::run_for("deliberative checkpoint", 2000, checkpoint);
     }
 }

@@ -175,7 +175,7 @@ mod tests {
     #[test]
     fn any_valid_command_gives_set_points_within_the_limits() {
         let l = shared::fuzz::vehicle_config().limits;
-        arbtest::arbtest(|u| {
+        shared::fuzz::run_for("bridge guard", 1000, |u| {
             let mut g = Guard::new(150);
             let mut now = 1_000 * MS;
             for _ in 0..u.int_in_range(1..=20)? {
@@ -193,9 +193,7 @@ mod tests {
                 assert_eq!(d.live, age <= 150 * MS, "{d:?}");
             }
             Ok(())
-        })
-        .budget_ms(1000)
-        .run();
+        });
     }
 
     #[test]
