@@ -888,22 +888,31 @@ pub fn motor_command(u: &mut Unstructured, stamp_ns: u64) -> Result<MotorCommand
     }))
 }
 
-/// The shipped vehicle.toml, validated.
+/// The shipped vehicle.toml, validated (parsed once per process).
 pub fn vehicle_config() -> VehicleConfig {
-    let (name, text) = FILES[0];
-    let src = Source::from_text(Path::new(name), text);
-    let c: VehicleConfig = src.parse(&[]).expect("the shipped vehicle.toml parses");
-    c.validate(&src).expect("the shipped vehicle.toml is valid");
-    c
+    static CONFIG: std::sync::OnceLock<VehicleConfig> = std::sync::OnceLock::new();
+    CONFIG
+        .get_or_init(|| {
+            let (name, text) = FILES[0];
+            let src = Source::from_text(Path::new(name), text);
+            let c: VehicleConfig = src.parse(&[]).expect("the shipped vehicle.toml parses");
+            c.validate(&src).expect("the shipped vehicle.toml is valid");
+            c
+        })
+        .clone()
 }
 
-/// The shipped map, validated.
+/// The shipped map, validated (parsed once per process).
 pub fn map() -> Map {
-    let (name, text) = FILES[2];
-    let src = Source::from_text(Path::new(name), text);
-    let m: Map = src.parse(&[]).expect("the shipped map parses");
-    m.validate(&src).expect("the shipped map is valid");
-    m
+    static MAP: std::sync::OnceLock<Map> = std::sync::OnceLock::new();
+    MAP.get_or_init(|| {
+        let (name, text) = FILES[2];
+        let src = Source::from_text(Path::new(name), text);
+        let m: Map = src.parse(&[]).expect("the shipped map parses");
+        m.validate(&src).expect("the shipped map is valid");
+        m
+    })
+    .clone()
 }
 
 #[cfg(test)]

@@ -114,6 +114,26 @@ pub fn checkpoint(u: &mut Unstructured) -> Result<()> {
 mod tests {
     use super::*;
 
+    /// Every input a fuzzer found a failure with, kept in
+    /// fuzz/crashes/deliberative/ (the first bit of a file picks the
+    /// property, as the cargo-fuzz target does).
+    #[test]
+    fn saved_crash_inputs_pass() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../fuzz/crashes/deliberative");
+        let mut n = 0;
+        for f in std::fs::read_dir(&dir).unwrap() {
+            let data = std::fs::read(f.unwrap().path()).unwrap();
+            let mut u = Unstructured::new(&data);
+            let _ = match u.arbitrary::<bool>() {
+                Ok(true) => inputs(&mut u),
+                _ => checkpoint(&mut u),
+            };
+            n += 1;
+        }
+        assert!(n > 0, "no saved inputs in {}", dir.display());
+    }
+
     #[test]
     fn the_layer_takes_any_valid_input() {
         shared::fuzz::run_for("deliberative inputs", 2000, inputs);

@@ -69,6 +69,12 @@ impl shared::checkpoint::Consistent for Resume {
                 self.tasks_total, owed
             ));
         }
+        // Task ids start at 1: the sequencer's "no task" is 0, and a task 0
+        // would be taken for a replan of no task (found by fuzzing: a
+        // checkpoint with next_id 0 was taken and its next task got id 0).
+        if self.next_id == 0 {
+            return Err("next_id 0 (task ids start at 1)".into());
+        }
         for (what, v) in [
             ("next_id", self.next_id),
             ("tasks_total", self.tasks_total),
@@ -98,13 +104,17 @@ impl shared::checkpoint::Consistent for Resume {
                     r.resume_step
                 ));
             }
+            // Physical values, not only finite ones: a fork height of 1e307
+            // made the plan's lower bound (fork travel / speed) infinite, a
+            // plan the sequencer refuses (found by the property tests).
+            use shared::map::MAX_COORD_M;
+            let coord = |v: f64| v.is_finite() && v.abs() <= MAX_COORD_M;
             for (i, st) in r.steps.iter().enumerate() {
-                let finite = |v: f64| v.is_finite();
                 if st.via.len() > msg::MAX_VIA_POINTS
-                    || !st.via.iter().all(|v| finite(v.x) && finite(v.y))
-                    || !(finite(st.goal.x) && finite(st.goal.y) && finite(st.goal.theta))
-                    || st.fork_m.is_infinite()
-                    || !(finite(st.length_m) && st.length_m >= 0.0)
+                    || !st.via.iter().all(|v| coord(v.x) && coord(v.y))
+                    || !(coord(st.goal.x) && coord(st.goal.y) && coord(st.goal.theta))
+                    || !(st.fork_m.is_nan() || (0.0..=65.0).contains(&st.fork_m))
+                    || !(st.length_m >= 0.0 && st.length_m <= 1e6)
                     || ![
                         msg::direction::AUTO,
                         msg::direction::FORWARD,

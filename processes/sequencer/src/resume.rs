@@ -7,6 +7,8 @@
 
 use crate::core::Resume;
 use shared::checkpoint::Consistent;
+use shared::geometry::Pose2;
+use shared::map::MAX_COORD_M;
 use shared::msg::{MAX_STEPS, MAX_VIA_POINTS, SeqState, StepKind, direction};
 
 /// Counters may be at most half their type's range: there is room to count
@@ -16,6 +18,16 @@ const HALF_U32: u32 = u32::MAX / 2;
 
 /// More recovery steps than a missed engagement ever queues.
 const MAX_EXTRA: usize = 16;
+
+/// A pose within a map's bounds, and a fork height within the PLC's.
+fn place(p: Pose2) -> bool {
+    let c = |v: f64| v.is_finite() && v.abs() <= MAX_COORD_M;
+    c(p.x) && c(p.y) && c(p.theta)
+}
+
+fn height(h: f64) -> bool {
+    (0.0..=65.0).contains(&h)
+}
 
 impl Consistent for Resume {
     fn check(&self) -> Result<(), String> {
@@ -42,19 +54,14 @@ impl Consistent for Resume {
             if ![direction::AUTO, direction::FORWARD, direction::BACKWARD].contains(&dir) {
                 return Err(format!("recovery step {i}: direction byte {dir}"));
             }
-            if !(goal.x.is_finite() && goal.y.is_finite() && goal.theta.is_finite())
-                || fork.is_infinite()
-            {
-                return Err(format!("recovery step {i}: a goal that is not finite"));
+            if !(place(goal) && (fork.is_nan() || height(fork))) {
+                return Err(format!("recovery step {i}: a goal that is not a place"));
             }
         }
         if let Some((goal, fork)) = self.engage_goal
-            && !(goal.x.is_finite()
-                && goal.y.is_finite()
-                && goal.theta.is_finite()
-                && fork.is_finite())
+            && !(place(goal) && height(fork))
         {
-            return Err("an engage goal that is not finite".into());
+            return Err("an engage goal that is not a place".into());
         }
         for (what, v) in [
             ("command_seq", self.command_seq),
@@ -85,7 +92,6 @@ mod tests {
     use super::*;
     use crate::core::{Geometry, Sequencer};
     use shared::config::MissionParams;
-    use shared::geometry::Pose2;
 
     fn saved() -> Resume {
         Sequencer::new(MissionParams::default(), Geometry { front_m: 0.35 }).resume_point()
