@@ -1,0 +1,12 @@
+//! deliberative::fuzz: arbitrary valid inputs to the layer, and checkpoint bytes.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let mut u = arbitrary::Unstructured::new(data);
+    let _ = match u.arbitrary::<bool>() {
+        Ok(true) => deliberative::fuzz::inputs(&mut u),
+        _ => deliberative::fuzz::checkpoint(&mut u),
+    };
+});

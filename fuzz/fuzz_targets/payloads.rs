@@ -1,0 +1,8 @@
+//! shared::fuzz::payloads under libFuzzer (the property's doc says what it checks).
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let _ = shared::fuzz::payloads(&mut arbitrary::Unstructured::new(data));
+});
