@@ -6,6 +6,8 @@ pub mod checkpoint;
 pub mod clock;
 pub mod commander;
 pub mod config;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod geometry;
 pub mod ipc;
 pub mod lock;
@@ -17,3 +19,4 @@ pub mod protocol;
 pub mod serial;
 pub mod stats;
 pub mod topics;
+pub mod validate;

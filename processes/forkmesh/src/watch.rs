@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 #[derive(clap::Args, Debug)]
 pub struct WatchArgs {
     /// Stop after this many seconds (default: until Ctrl-C).
-    #[arg(long = "for")]
+    #[arg(long = "for", value_parser = crate::args::seconds)]
     pub duration_s: Option<f64>,
 }
 
@@ -25,7 +25,7 @@ struct Watched<T> {
     last: Option<T>,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Watched<T> {
+impl<T: Debug + ZeroCopySend + shared::validate::Validate + 'static> Watched<T> {
     fn new() -> Self {
         Self {
             count: 0,
@@ -139,7 +139,7 @@ pub fn watch(args: WatchArgs) -> Result<()> {
             let a = status
                 .last
                 .map_or("-".into(), |s: shared::msg::ActionStatus| {
-                    let stop = shared::msg::ProtectiveStop::from_u8(s.protective)
+                    let stop = shared::msg::ProtectiveStop::try_from(s.protective)
                         .map_or("?", |p| p.label());
                     format!(
                         "command {} {:?} reached {} ob {} blocked {} protective: {stop}{}",

@@ -5,6 +5,9 @@
 
 pub mod core;
 pub mod fsm;
+#[cfg(any(test, feature = "fuzzing"))]
+pub mod fuzz;
 pub mod process;
+pub mod resume;
 
 pub use process::run;
