@@ -554,7 +554,7 @@ fn one<T: Validate>(u: &mut Unstructured, uses: impl FnOnce(&T)) -> Result<()> {
 /// the check, and what it accepts is safe for the readers in this crate
 /// (names, a plan's steps, a supervisor's rows).
 pub fn payloads(u: &mut Unstructured) -> Result<()> {
-    match u.int_in_range(0..=14)? {
+    match u.int_in_range(0..=15)? {
         0 => one::<Pose>(u, |_| {}),
         1 => one::<Scan>(u, |s| {
             assert!(usize::from(s.count) <= SCAN_STEPS);
@@ -576,7 +576,12 @@ pub fn payloads(u: &mut Unstructured) -> Result<()> {
             let n = usize::from(c.via_count);
             assert!(c.via_x_m[..n].iter().all(|v| v.is_finite()));
         }),
-        8 => one::<ActionStatus>(u, |_| {}),
+        8 => one::<ActionStatus>(u, |s| {
+            let _ = ProtectiveStop::try_from(s.protective)
+                .expect("a checked protective stop names a cause")
+                .label();
+            let _ = stale_input::names(s.stale_inputs);
+        }),
         9 => one::<TaskRequest>(u, |t| {
             let _ = (text(&t.pallet), text(&t.from), text(&t.to));
         }),
@@ -598,6 +603,11 @@ pub fn payloads(u: &mut Unstructured) -> Result<()> {
         }),
         12 => one::<OperatorCommand>(u, |_| {}),
         13 => one::<PlanStep>(u, |_| {}),
+        14 => one::<SimControl>(u, |c| {
+            if c.kind == sim_control::DISK {
+                assert!(c.r_m > 0.0 && c.r_m.is_finite());
+            }
+        }),
         _ => one::<ProcessStatus>(u, |r| {
             let _ = r.name();
         }),

@@ -252,6 +252,22 @@ fn malformed_samples_on_every_topic_leave_the_mesh_up() {
                 )]),
             ],
         ),
+        bad(
+            &obs,
+            topics::SIM_CONTROL,
+            vec![
+                // An unknown kind, and a disk of NaN radius.
+                bytes::<SimControl>(&[
+                    (offset_of!(SimControl, seq), u64b(now)),
+                    byte(offset_of!(SimControl, kind), 9),
+                ]),
+                bytes::<SimControl>(&[
+                    (offset_of!(SimControl, seq), u64b(now + 1)),
+                    byte(offset_of!(SimControl, kind), shared::msg::sim_control::DISK),
+                    (offset_of!(SimControl, r_m), f64b(f64::NAN)),
+                ]),
+            ],
+        ),
     ];
     // The poison pill: well-formed, but no law can run it.
     let commands = obs.publisher(topics::ACTION_COMMAND).unwrap();
@@ -304,13 +320,14 @@ fn malformed_samples_on_every_topic_leave_the_mesh_up() {
         ("camera-poses", "resource/pose"),
         ("camera-poses", "resource/vehicle"),
         ("camera", "sim/frame"),
+        ("sim", "sim/control"),
     ] {
         let line = format!("{node}: forkmesh/{topic}: sample refused");
         assert!(log.contains(&line), "no `{line}`\n{log}");
     }
     assert!(
         log.contains(&format!(
-            "action command {} refused (1 so far): speed limit 0.01 m/s is below control.v_min_mps",
+            "action command {} refused (1 so far): speed limit 0.01 m/s: must be 0 (the vehicle's) or at least control.v_min_mps",
             poison.seq
         )),
         "the poison pill was not refused\n{log}"
