@@ -249,6 +249,20 @@ impl ActionCore {
         Ok(())
     }
 
+    /// The protection's seen map, for the checkpoint.
+    pub fn seen_snapshot(&self, now_ns: u64) -> crate::protective::seen::SeenSnapshot {
+        self.protection.seen_snapshot(now_ns)
+    }
+
+    /// A predecessor's seen map (a restart); returns the cells taken.
+    pub fn restore_seen(
+        &mut self,
+        snap: &crate::protective::seen::SeenSnapshot,
+        now_ns: u64,
+    ) -> usize {
+        self.protection.restore_seen(snap, now_ns)
+    }
+
     /// The running command holds until `deadline_ns` (a refresh moves it on);
     /// None: no deadline (a fixed command, `forkmesh run action --goal`).
     pub fn set_command_deadline(&mut self, deadline_ns: Option<u64>) {
@@ -665,6 +679,8 @@ fn run_loop(
     if let Some(goal) = fixed {
         core.command(goal)?;
     }
+    let seen_saver = SeenSaver::start(&mut core, cfg, domain);
+    let mut seen_saved = shared::clock::now_ns();
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
@@ -781,6 +797,10 @@ fn run_loop(
                 }
                 last_stop = stop;
             }
+            if now.saturating_sub(seen_saved) >= SEEN_SAVE_NS {
+                seen_saved = now;
+                seen_saver.offer(|| core.seen_snapshot(now));
+            }
             status_seq += 1;
             status.publish(ActionStatus {
                 stamp_ns: now,
@@ -824,6 +844,52 @@ fn run_loop(
     match error {
         Some(e) => Err(e),
         None => Ok(()),
+    }
+}
+
+/// How often the seen map is written for a successor.
+const SEEN_SAVE_NS: u64 = 2_000_000_000;
+
+/// Writes the seen map to the action's checkpoint off the control loop: a
+/// restarted action process loads it and still knows the way behind.
+/// Checkpoints are removed when a mesh starts, so a new mesh starts blind.
+struct SeenSaver {
+    tx: Option<std::sync::mpsc::SyncSender<crate::protective::seen::SeenSnapshot>>,
+}
+
+impl SeenSaver {
+    /// Loads a predecessor's map into `core` and starts the writer.
+    fn start(core: &mut ActionCore, cfg: &VehicleConfig, domain: &Domain) -> Self {
+        let mut checkpoint =
+            shared::checkpoint::Checkpoint::new(&cfg.mission.state_dir, domain, "action-seen");
+        if let Some(snap) = checkpoint.load::<crate::protective::seen::SeenSnapshot>() {
+            let taken = core.restore_seen(&snap, shared::clock::now_ns());
+            tracing::info!("seen map: {taken} cells from the predecessor's checkpoint");
+        }
+        let (tx, rx) = std::sync::mpsc::sync_channel::<crate::protective::seen::SeenSnapshot>(1);
+        let spawned = std::thread::Builder::new()
+            .name("seen-saver".into())
+            .spawn(move || {
+                for snap in rx {
+                    if let Err(e) = checkpoint.save(&snap) {
+                        tracing::warn!("seen map checkpoint {}: {e}", checkpoint.path().display());
+                    }
+                }
+            });
+        match spawned {
+            Ok(_) => Self { tx: Some(tx) },
+            Err(e) => {
+                tracing::warn!("seen map checkpoint: no writer thread ({e}); not kept");
+                Self { tx: None }
+            }
+        }
+    }
+
+    /// Hands a snapshot to the writer unless it is still writing the last.
+    fn offer(&self, snapshot: impl FnOnce() -> crate::protective::seen::SeenSnapshot) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.try_send(snapshot());
+        }
     }
 }
 

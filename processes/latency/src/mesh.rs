@@ -194,6 +194,10 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
         ready(&sup)
     })?;
     let end_to_end = end_to_end(&m.domain, &vehicle, &commands, &truth, e2e_seconds)?;
+    // The protective stop next, while the truck stands 11 m down the aisle
+    // it has just seen: its runs go ahead and back over that ground (the
+    // sim's kills below put the truck back at the start, a wall behind).
+    let protective = crate::protective::measure(&m.domain, kills)?;
     eprintln!(
         "latency: mesh: end to end: {} pose-triggered chains",
         end_to_end.chains
@@ -259,8 +263,12 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
             supervisor_downtime: Figures::of(&down),
         });
     }
-    // Command loss: the action process drives to a goal 4 m away (ahead and
-    // behind in turn) and is SIGKILLed while it commands motion.
+    // Command loss: the action process drives to a goal 4 m ahead and is
+    // SIGKILLed while it commands motion. Ahead each time: the sim's kills
+    // before this put the truck back at the map's start, 3 m in front of a
+    // wall it has never seen behind it, and the rear protection refuses to
+    // reverse into space not seen free (docs/safety.md). Each round moves
+    // the truck well under a metre (it is stopped once the kill is measured).
     // The sequencer's part: the command, refreshed (the action stops without).
     let action_commands = shared::commander::Commander::with_defaults(&m.domain)?;
     let (mut loss, mut since_last) = (Latency::new(), Latency::new());
@@ -271,13 +279,12 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
         let here = wait(Duration::from_secs(10), "the true pose", || {
             Ok(truth.latest()?)
         })?;
-        let sign = if i % 2 == 0 { 1.0 } else { -1.0 };
         action_commands.send(shared::msg::ActionCommand {
             stamp_ns: now_ns(),
             seq: 100 + u64::from(i) * 2,
             mode: shared::msg::ActionMode::Configuration as u8,
-            goal_x_m: here.x_m + sign * 4.0 * here.theta_rad.cos(),
-            goal_y_m: here.y_m + sign * 4.0 * here.theta_rad.sin(),
+            goal_x_m: here.x_m + 4.0 * here.theta_rad.cos(),
+            goal_y_m: here.y_m + 4.0 * here.theta_rad.sin(),
             goal_theta_rad: here.theta_rad,
             v_max_mps: 0.8,
             ..Default::default()
@@ -337,7 +344,6 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
         })?;
     }
     drop(action_commands);
-    let protective = crate::protective::measure(&m.domain, kills)?;
     drop(sup);
     drop((pose, scan, vehicle, truth, commands));
     drop(obs);

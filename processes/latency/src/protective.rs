@@ -85,11 +85,16 @@ pub fn measure(domain: &Domain, runs: u32) -> Result<Vec<ProtectiveCase>> {
             cfg.safety.command_deadline_ms,
         ),
     ];
+    // At rest first (the previous case's goal is being stopped).
+    wait(Duration::from_secs(30), || {
+        Ok(truth.latest()?.filter(|s| s.v_mps.abs() < 1e-3))
+    })?;
     for (input, how, deadline_ms) in cases {
         let (mut times, mut metres, mut speeds) = (Latency::new(), Vec::new(), Vec::new());
         for run in 0..runs {
             // Drive to a goal 6 m on, ahead and behind in turn (the vehicle
-            // stays in its aisle), until at speed.
+            // stays in its aisle), until at speed (reversing is capped at the
+            // rear bumper's speed, 0.43 m/s).
             let here = wait(Duration::from_secs(20), || Ok(truth.latest()?))?;
             let sign = if run % 2 == 0 { 1.0 } else { -1.0 };
             seq += 1;
@@ -104,7 +109,7 @@ pub fn measure(domain: &Domain, runs: u32) -> Result<Vec<ProtectiveCase>> {
                 ..Default::default()
             });
             wait(Duration::from_secs(30), || {
-                Ok(truth.latest()?.filter(|s| s.v_mps.abs() > 0.45))
+                Ok(truth.latest()?.filter(|s| s.v_mps.abs() > 0.35))
             })?;
             let mut last_fresh = 0u64;
             let fresh = |last: &mut u64| -> Result<()> {

@@ -124,6 +124,16 @@ impl Protection {
         &self.field
     }
 
+    /// What the laser saw, for a successor ([`seen::SeenSnapshot`]).
+    pub fn seen_snapshot(&self, now_ns: u64) -> seen::SeenSnapshot {
+        self.seen.snapshot(now_ns)
+    }
+
+    /// A predecessor's seen map; returns the cells taken.
+    pub fn restore_seen(&mut self, snap: &seen::SeenSnapshot, now_ns: u64) -> usize {
+        self.seen.restore(snap, now_ns)
+    }
+
     /// A scan from `sensor` (the LRF's world pose) at `stamp_ns`.
     pub fn on_scan(&mut self, sensor: Pose2, scan: &shared::msg::Scan) {
         if self.last_scan_ns != 0 && scan.stamp_ns > self.last_scan_ns {

@@ -48,6 +48,34 @@ const EMPTY: Cell = Cell {
     occupied_ns: 0,
 };
 
+/// What a successor needs of a [`SeenMap`]: every cell with a mark within
+/// `keep` (CLOCK_MONOTONIC stamps, so good on the same boot only), written
+/// by the action process to its checkpoint so that a restarted process
+/// still knows the way behind (a fresh map refuses every reversal until the
+/// laser has looked there again).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SeenSnapshot {
+    pub cell_m: f64,
+    /// (ix, iy, free_ns, occupied_ns).
+    pub cells: Vec<(i32, i32, u64, u64)>,
+}
+
+impl shared::checkpoint::Consistent for SeenSnapshot {
+    fn check(&self) -> Result<(), String> {
+        if !(self.cell_m.is_finite() && self.cell_m > 0.0) {
+            return Err(format!("cell size {}", self.cell_m));
+        }
+        if self.cells.len() > SIZE * SIZE {
+            return Err(format!(
+                "{} cells of at most {}",
+                self.cells.len(),
+                SIZE * SIZE
+            ));
+        }
+        Ok(())
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct SeenMap {
     cell_m: f64,
@@ -192,6 +220,43 @@ impl SeenMap {
         }
     }
 
+    /// The cells with a mark within `keep` at `now_ns`.
+    pub fn snapshot(&self, now_ns: u64) -> SeenSnapshot {
+        let fresh = |t: u64| t != 0 && t <= now_ns && now_ns - t <= self.keep_ns;
+        SeenSnapshot {
+            cell_m: self.cell_m,
+            cells: self
+                .cells
+                .iter()
+                .filter(|c| fresh(c.free_ns) || fresh(c.occupied_ns))
+                .map(|c| (c.ix, c.iy, c.free_ns, c.occupied_ns))
+                .collect(),
+        }
+    }
+
+    /// Take a predecessor's marks (those of another cell size, or stamped
+    /// after `now_ns`, e.g. on an earlier boot, are dropped); a newer mark
+    /// of this map wins. Returns the cells taken.
+    pub fn restore(&mut self, snap: &SeenSnapshot, now_ns: u64) -> usize {
+        if snap.cell_m != self.cell_m {
+            return 0;
+        }
+        let mut taken = 0;
+        for &(ix, iy, free_ns, occupied_ns) in &snap.cells {
+            if free_ns > now_ns || occupied_ns > now_ns || ix == i32::MIN {
+                continue;
+            }
+            if free_ns != 0 {
+                self.mark(ix, iy, free_ns, false);
+            }
+            if occupied_ns != 0 {
+                self.mark(ix, iy, occupied_ns, true);
+            }
+            taken += 1;
+        }
+        taken
+    }
+
     /// Centres of the cells within the box [x0, x1] x [y0, y1].
     pub fn centres(&self, x0: f64, y0: f64, x1: f64, y1: f64) -> impl Iterator<Item = (f64, f64)> {
         let c = self.cell_m;
@@ -255,6 +320,38 @@ mod tests {
         // Same slot of the torus, one period away.
         let far = SIZE as f64 * 0.1;
         assert_eq!(m.at(0.55 + far, 0.05, S), Seen::Unknown);
+    }
+
+    /// A restarted action process used to start with an empty map and
+    /// refuse to reverse anywhere (seen in `forkmesh latency`: the second
+    /// command-loss round, 4 m back, never moved). The snapshot carries the
+    /// marks over; stale and future ones are not taken.
+    #[test]
+    fn a_snapshot_carries_the_marks_to_a_successor() {
+        let mut m = map();
+        // 99 s old at the snapshot: past a 60 s keep.
+        m.insert(Pose2::new(0.05, 1.05, 0.0), 0.0, 0.0, &[2000], 20, S);
+        m.insert(Pose2::new(0.05, 0.05, 0.0), 0.0, 0.0, &[2000], 20, 50 * S);
+        m.insert(Pose2::new(0.05, 0.55, 0.0), 0.0, 0.0, &[1000], 20, 100 * S);
+        let snap = m.snapshot(100 * S);
+        let bytes = shared::checkpoint::encode(&snap).unwrap();
+        let back: SeenSnapshot = shared::checkpoint::decode(&bytes).unwrap();
+        let mut next = map();
+        assert_eq!(next.at(1.05, 0.05, 100 * S), Seen::Unknown);
+        // 2 m and 1 m rays: 20 and 10 cells free, the end cells occupied.
+        assert_eq!(next.restore(&back, 100 * S), 21 + 11);
+        for (x, y) in [(1.05, 0.05), (2.05, 0.05), (0.55, 0.55), (1.05, 0.55)] {
+            assert_ne!(m.at(x, y, 100 * S), Seen::Unknown, "({x}, {y})");
+            assert_eq!(next.at(x, y, 100 * S), m.at(x, y, 100 * S), "({x}, {y})");
+        }
+        assert_eq!(next.at(1.05, 1.05, 100 * S), Seen::Unknown, "too old");
+        // Marks from the future (another boot) and another grid are dropped.
+        assert_eq!(map().restore(&back, 40 * S), 0);
+        let other = SeenSnapshot {
+            cell_m: 0.2,
+            ..back
+        };
+        assert_eq!(map().restore(&other, 100 * S), 0);
     }
 
     #[test]
