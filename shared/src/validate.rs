@@ -162,6 +162,26 @@ unsafe fn bool_at(p: *const u8, offset: usize, field: &'static str) -> Result<()
     }
 }
 
+/// Check the raw bytes of an array of `count` payloads `E` at `p + offset`
+/// (the rows of a status, the steps of a plan).
+///
+/// # Safety
+///
+/// `p + offset` starts `count` readable, initialised elements of `E`.
+unsafe fn elements<E: Validate>(
+    p: *const u8,
+    offset: usize,
+    count: usize,
+    array: &'static str,
+) -> Result<(), Invalid> {
+    for i in 0..count {
+        // SAFETY: element i lies inside the array (the caller's guarantee).
+        unsafe { E::check_bytes(p.add(offset + i * size_of::<E>())) }
+            .map_err(|e| e.within(array, i))?;
+    }
+    Ok(())
+}
+
 /// Check the named bool fields of `$t` at `$p`.
 macro_rules! bools {
     ($p:expr, $t:ty: $($f:ident),+ $(,)?) => {{
@@ -410,15 +430,15 @@ unsafe impl Validate for ProcessStatus {
 unsafe impl Validate for SupervisorStatus {
     unsafe fn check_bytes(p: *const u8) -> Result<(), Invalid> {
         bools!(p, SupervisorStatus: safe_stop)?;
-        let rows = offset_of!(SupervisorStatus, processes);
-        for i in 0..MAX_PROCESSES {
-            // SAFETY: row i lies inside the payload.
-            unsafe {
-                ProcessStatus::check_bytes(p.add(rows + i * size_of::<ProcessStatus>()))
-                    .map_err(|e| e.within("processes", i))?
-            };
+        // SAFETY: the rows lie inside the payload at `p`.
+        unsafe {
+            elements::<ProcessStatus>(
+                p,
+                offset_of!(SupervisorStatus, processes),
+                MAX_PROCESSES,
+                "processes",
+            )
         }
-        Ok(())
     }
 
     fn check(&self) -> Result<(), Invalid> {
@@ -518,15 +538,8 @@ unsafe impl Validate for PlanStep {
 unsafe impl Validate for Plan {
     unsafe fn check_bytes(p: *const u8) -> Result<(), Invalid> {
         bools!(p, Plan: request_accepted)?;
-        let steps = offset_of!(Plan, steps);
-        for i in 0..MAX_STEPS {
-            // SAFETY: step i lies inside the payload.
-            unsafe {
-                PlanStep::check_bytes(p.add(steps + i * size_of::<PlanStep>()))
-                    .map_err(|e| e.within("steps", i))?
-            };
-        }
-        Ok(())
+        // SAFETY: the steps lie inside the payload at `p`.
+        unsafe { elements::<PlanStep>(p, offset_of!(Plan, steps), MAX_STEPS, "steps") }
     }
 
     fn check(&self) -> Result<(), Invalid> {

@@ -276,6 +276,31 @@ impl Drop for TestMesh {
 pub const MISSION_TIMEOUT_S: u64 = 600;
 
 impl TestMesh {
+    /// The paper mission's one task from 4 m before the pick-up (the
+    /// warehouse map with its start moved into the aisle): a short mission
+    /// that still picks, carries and places. Written into the test folder.
+    pub fn short_mission(&self) -> PathBuf {
+        let map = std::fs::read_to_string(repo_root().join("config/maps/warehouse.toml"))
+            .expect("config/maps/warehouse.toml");
+        let start = map
+            .lines()
+            .find(|l| l.starts_with("start ="))
+            .expect("the map's start");
+        let map = map.replace(
+            start,
+            r#"start = { name = "aisle", x_m = 21.0, y_m = 11.8, theta_rad = 0.0 }"#,
+        );
+        let map_file = self.dir.join("map.toml");
+        std::fs::write(&map_file, map).expect("write the map");
+        let mission = format!(
+            "name = \"short\"\nmap = \"{}\"\n\n[[task]]\npallet = \"P1\"\nfrom = \"pickup\"\nto = \"drop\"\n",
+            map_file.display()
+        );
+        let file = self.dir.join("short.toml");
+        std::fs::write(&file, mission).expect("write the mission");
+        file
+    }
+
     /// Start `forkmesh up --sim --mission <file>` (camera view rendered),
     /// writing its summary and picture into the test folder.
     pub fn start_mission(&mut self, mission: &Path) -> &mut Self {

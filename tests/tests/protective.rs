@@ -411,25 +411,6 @@ fn no_motion_after_a_link_cut_before_a_command_newer_than_the_rearm() {
     drop(commander);
 }
 
-/// The mission's first approach, 4 m before the pick-up (as tests/recovery.rs).
-fn short_mission(t: &TestMesh) -> std::path::PathBuf {
-    let map = std::fs::read_to_string(repo_root().join("config/maps/warehouse.toml")).unwrap();
-    let start = map.lines().find(|l| l.starts_with("start =")).unwrap();
-    let map = map.replace(
-        start,
-        r#"start = { name = "aisle", x_m = 21.0, y_m = 11.8, theta_rad = 0.0 }"#,
-    );
-    let map_file = t.dir.join("map.toml");
-    std::fs::write(&map_file, map).unwrap();
-    let mission = format!(
-        "name = \"short\"\nmap = \"{}\"\n\n[[task]]\npallet = \"P1\"\nfrom = \"pickup\"\nto = \"drop\"\n",
-        map_file.display()
-    );
-    let file = t.dir.join("short.toml");
-    std::fs::write(&file, mission).unwrap();
-    file
-}
-
 /// The paper's task from home, no events: a long first travel.
 fn long_mission(t: &TestMesh) -> std::path::PathBuf {
     let file = t.dir.join("long.toml");
@@ -446,7 +427,7 @@ fn long_mission(t: &TestMesh) -> std::path::PathBuf {
 /// the long one.
 fn vehicle(t: &mut TestMesh, camera: bool) {
     let mission = if camera {
-        short_mission(t)
+        t.short_mission()
     } else {
         long_mission(t)
     };

@@ -9,28 +9,10 @@
 //! The simulator is the world, not part of the vehicle: it is not killed here
 //! (its restart is covered by tests/supervisor.rs).
 
-use harness::{MISSION_TIMEOUT_S, TestMesh, repo_root};
+use harness::{MISSION_TIMEOUT_S, TestMesh};
 use shared::msg::{SeqState, SequencerState, StepKind, SupervisorStatus};
 use shared::topics;
 use std::time::{Duration, Instant};
-
-fn short_mission(t: &mut TestMesh) -> std::path::PathBuf {
-    let map = std::fs::read_to_string(repo_root().join("config/maps/warehouse.toml")).unwrap();
-    let start = map.lines().find(|l| l.starts_with("start =")).unwrap();
-    let map = map.replace(
-        start,
-        r#"start = { name = "aisle", x_m = 21.0, y_m = 11.8, theta_rad = 0.0 }"#,
-    );
-    let map_file = t.dir.join("map.toml");
-    std::fs::write(&map_file, map).unwrap();
-    let mission = format!(
-        "name = \"short\"\nmap = \"{}\"\n\n[[task]]\npallet = \"P1\"\nfrom = \"pickup\"\nto = \"drop\"\n",
-        map_file.display()
-    );
-    let file = t.dir.join("short.toml");
-    std::fs::write(&file, mission).unwrap();
-    file
-}
 
 fn pid_of(s: &SupervisorStatus, name: &str) -> Option<u32> {
     s.rows()
@@ -50,7 +32,7 @@ fn kill_during(
     when: impl Fn(&SequencerState, f64) -> bool,
 ) {
     let mut t = TestMesh::new(name);
-    let mission = short_mission(&mut t);
+    let mission = t.short_mission();
     t.start_mission(&mission);
     let obs = t.observer();
     let states = obs.subscriber(topics::SEQUENCER_STATE).unwrap();
