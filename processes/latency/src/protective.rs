@@ -115,7 +115,10 @@ pub fn measure(domain: &Domain, runs: u32) -> Result<Vec<ProtectiveCase>> {
             let fresh = |last: &mut u64| -> Result<()> {
                 let stamp = match input {
                     Input::Pose => poses.latest()?.filter(|p| p.valid).map(|p| p.stamp_ns),
-                    Input::Scan => scans.latest()?.map(|s| s.stamp_ns),
+                    // A valid scan only: the driver publishes an invalid
+                    // one (no ranges) with a fresh stamp when it resyncs,
+                    // which the action process does not take.
+                    Input::Scan => scans.latest()?.filter(|s| s.is_valid()).map(|s| s.stamp_ns),
                     Input::Vehicle => vehicle.latest()?.map(|v| v.stamp_ns),
                     Input::Command => commands_seen.latest()?.map(|c| c.stamp_ns),
                 };
