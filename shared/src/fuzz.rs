@@ -614,6 +614,30 @@ pub fn payloads(u: &mut Unstructured) -> Result<()> {
     }
 }
 
+/// The bytes of a checkpoint to load: now and then up to `max_raw`
+/// arbitrary bytes, else the process's own checkpoint (`own`) encoded, then
+/// a few bytes of either overwritten with edge values.
+pub fn checkpoint_bytes<T: serde::Serialize>(
+    u: &mut Unstructured,
+    max_raw: usize,
+    own: impl FnOnce(&mut Unstructured) -> Result<T>,
+) -> Result<Vec<u8>> {
+    let mut bytes = if u.ratio(1, 4)? {
+        let n = u.int_in_range(0..=u.len().min(max_raw))?;
+        u.bytes(n)?.to_vec()
+    } else {
+        crate::checkpoint::encode(&own(u)?).expect("a checkpoint encodes")
+    };
+    for _ in 0..u.int_in_range(0..=4)? {
+        if bytes.is_empty() {
+            break;
+        }
+        let i = u.choose_index(bytes.len())?;
+        bytes[i] = *u.choose(&[0x00, 0x01, 0x7f, 0x80, 0xff, 0xfe, 0x10])?;
+    }
+    Ok(bytes)
+}
+
 /// Run `property` with arbtest for `budget_ms` (a `cargo test` of the
 /// property) and report on stderr how many inputs it tried: the figures of
 /// docs/validation.md (`cargo test ... -- --nocapture`).

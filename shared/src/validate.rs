@@ -251,6 +251,25 @@ fn capacity(field: &'static str, count: usize, max: usize) -> Result<usize, Inva
     }
 }
 
+/// What an action command and a plan step both carry: a direction, flags
+/// and via points within capacity, each finite.
+fn route(
+    direction: u8,
+    flags: u8,
+    via_count: u16,
+    via_x_m: &[f64; MAX_VIA_POINTS],
+    via_y_m: &[f64; MAX_VIA_POINTS],
+) -> Result<(), Invalid> {
+    one_of("direction", direction, &DIRECTIONS)?;
+    bits("flags", flags.into(), action_flags::DOCK.into())?;
+    let n = capacity("via_count", usize::from(via_count), MAX_VIA_POINTS)?;
+    for i in 0..n {
+        finite("via_x_m", via_x_m[i]).map_err(|e| e.at(i))?;
+        finite("via_y_m", via_y_m[i]).map_err(|e| e.at(i))?;
+    }
+    Ok(())
+}
+
 /// A NUL-padded name or reason: UTF-8 up to the first NUL.
 fn text(field: &'static str, b: &[u8]) -> Result<(), Invalid> {
     let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
@@ -457,13 +476,13 @@ unsafe impl Validate for ActionCommand {
 
     fn check(&self) -> Result<(), Invalid> {
         known::<ActionMode>("mode", self.mode)?;
-        one_of("direction", self.direction, &DIRECTIONS)?;
-        bits("flags", self.flags.into(), action_flags::DOCK.into())?;
-        let n = capacity("via_count", usize::from(self.via_count), MAX_VIA_POINTS)?;
-        for i in 0..n {
-            finite("via_x_m", self.via_x_m[i]).map_err(|e| e.at(i))?;
-            finite("via_y_m", self.via_y_m[i]).map_err(|e| e.at(i))?;
-        }
+        route(
+            self.direction,
+            self.flags,
+            self.via_count,
+            &self.via_x_m,
+            &self.via_y_m,
+        )?;
         all_finite(&[
             ("goal_x_m", self.goal_x_m),
             ("goal_y_m", self.goal_y_m),
@@ -518,13 +537,13 @@ unsafe impl Validate for PlanStep {
 
     fn check(&self) -> Result<(), Invalid> {
         known::<StepKind>("kind", self.kind)?;
-        one_of("direction", self.direction, &DIRECTIONS)?;
-        bits("flags", self.flags.into(), action_flags::DOCK.into())?;
-        let n = capacity("via_count", usize::from(self.via_count), MAX_VIA_POINTS)?;
-        for i in 0..n {
-            finite("via_x_m", self.via_x_m[i]).map_err(|e| e.at(i))?;
-            finite("via_y_m", self.via_y_m[i]).map_err(|e| e.at(i))?;
-        }
+        route(
+            self.direction,
+            self.flags,
+            self.via_count,
+            &self.via_x_m,
+            &self.via_y_m,
+        )?;
         all_finite(&[
             ("goal_x_m", self.goal_x_m),
             ("goal_y_m", self.goal_y_m),

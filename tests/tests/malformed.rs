@@ -327,7 +327,7 @@ fn malformed_samples_on_every_topic_leave_the_mesh_up() {
     }
     assert!(
         log.contains(&format!(
-            "action command {} refused (1 so far): speed limit 0.01 m/s: must be 0 (the vehicle's) or at least control.v_min_mps",
+            "action command {} refused (1 so far): speed limit 0.01 m/s is below control.v_min_mps",
             poison.seq
         )),
         "the poison pill was not refused\n{log}"

@@ -606,28 +606,6 @@ pub fn limits_of(c: &shared::msg::ActionCommand) -> ActionLimits {
     }
 }
 
-/// Refuses a command no law can run: a speed limit below the drive's
-/// smallest speed (the laws' clamps need v_min <= v_max), non-finite goals.
-/// A refused command is logged and counted; the truck stops (the running
-/// command's deadline runs out), and a restarted action process refuses it
-/// again instead of crashing on it.
-pub fn check_command(c: &shared::msg::ActionCommand, p: &ControlParams) -> anyhow::Result<()> {
-    let v = c.v_max_mps;
-    anyhow::ensure!(
-        v == 0.0 || (v.is_finite() && v >= p.v_min_mps),
-        "speed limit {v} m/s: must be 0 (the vehicle's) or at least control.v_min_mps = {}",
-        p.v_min_mps
-    );
-    anyhow::ensure!(
-        [c.goal_x_m, c.goal_y_m, c.goal_theta_rad]
-            .iter()
-            .all(|g| g.is_finite()),
-        "goal is not finite"
-    );
-    anyhow::ensure!(!c.fork_m.is_infinite(), "fork height is infinite");
-    Ok(())
-}
-
 /// When the command `c` must have been refreshed by: its own deadline, and
 /// never later than `deadline_ns` after its stamp nor after now.
 pub fn command_deadline(c: &shared::msg::ActionCommand, deadline_ns: u64, now_ns: u64) -> u64 {
@@ -731,10 +709,10 @@ fn run_loop(
                     // the topic keeps it (history 1) for the next action
                     // process, so a crash would be a crash loop. The vehicle
                     // stands.
-                    match check_command(&c, core.params())
-                        .and_then(|()| goal_of(&c))
-                        .and_then(|goal| core.command_with(&goal, limits_of(&c)))
-                    {
+                    // The port refused non-finite goals, limits and fork
+                    // heights (shared::validate); the core refuses a speed
+                    // limit below v_min.
+                    match goal_of(&c).and_then(|goal| core.command_with(&goal, limits_of(&c))) {
                         Ok(()) => {
                             tracing::info!(
                                 "action command {}: {:?}",
@@ -1179,21 +1157,32 @@ mod tests {
     /// law's clamp, and history 1 handed it to every restarted process.
     #[test]
     fn a_command_no_law_can_run_is_refused_not_run() {
+        use shared::validate::Validate;
         let cfg = vehicle_config();
-        let p = ControlParams::from_config(&cfg).unwrap();
+        let mut core = ActionCore::new(&cfg).unwrap();
+        let v_min = core.params().v_min_mps;
         let mut c = shared::msg::ActionCommand {
             mode: shared::msg::ActionMode::Turn as u8,
-            v_max_mps: p.v_min_mps / 2.0,
+            v_max_mps: v_min / 2.0,
             ..Default::default()
         };
-        assert!(check_command(&c, &p).is_err());
+        let run = |core: &mut ActionCore, c: &shared::msg::ActionCommand| {
+            c.check().map_err(anyhow::Error::from)?;
+            goal_of(c).and_then(|g| core.command_with(&g, limits_of(c)))
+        };
+        assert!(run(&mut core, &c).is_err());
         c.v_max_mps = f64::NAN;
-        assert!(check_command(&c, &p).is_err());
+        assert!(run(&mut core, &c).is_err(), "refused at the port");
         c.v_max_mps = 0.4;
         c.goal_x_m = f64::INFINITY;
-        assert!(check_command(&c, &p).is_err());
+        assert!(run(&mut core, &c).is_err(), "refused at the port");
         c.goal_x_m = 1.0;
-        assert!(check_command(&c, &p).is_ok());
+        c.fork_m = f64::INFINITY;
+        assert!(run(&mut core, &c).is_err(), "refused at the port");
+        c.fork_m = f64::NAN;
+        assert!(run(&mut core, &c).is_ok());
+        c.v_max_mps = 0.0;
+        assert!(run(&mut core, &c).is_ok(), "0: the vehicle's own limit");
     }
 
     #[test]

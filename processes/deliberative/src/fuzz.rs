@@ -88,20 +88,7 @@ pub fn inputs(u: &mut Unstructured) -> Result<()> {
 /// Arbitrary checkpoint bytes (often a real one with bytes changed): refused,
 /// or a layer resumed from them behaves as above.
 pub fn checkpoint(u: &mut Unstructured) -> Result<()> {
-    let mut bytes = if u.ratio(1, 4)? {
-        let n = u.int_in_range(0..=u.len().min(600))?;
-        u.bytes(n)?.to_vec()
-    } else {
-        let r = drive(u, &mut layer())?;
-        shared::checkpoint::encode(&r).expect("a checkpoint encodes")
-    };
-    for _ in 0..u.int_in_range(0..=4)? {
-        if bytes.is_empty() {
-            break;
-        }
-        let i = u.choose_index(bytes.len())?;
-        bytes[i] = *u.choose(&[0x00, 0x01, 0x7f, 0x80, 0xff, 0xfe, 0x10])?;
-    }
+    let bytes = shared::fuzz::checkpoint_bytes(u, 600, |u| drive(u, &mut layer()))?;
     if let Ok(r) = shared::checkpoint::decode::<Resume>(&bytes) {
         let mut d = layer();
         d.resume_from(r);
