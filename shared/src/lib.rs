@@ -16,6 +16,7 @@ pub mod map;
 pub mod model;
 pub mod msg;
 pub mod protocol;
+pub mod rt;
 pub mod serial;
 pub mod stats;
 pub mod topics;

@@ -170,6 +170,7 @@ fn clean() -> Result<()> {
 fn run_process(process: Process) -> Result<()> {
     shared::logging::init(process.name());
     supervisor::die_with_parent();
+    shared::rt::apply_from_env(process.name());
     let (cfg, domain) = load()?;
     // One of a kind per domain: a second simulator would replace the
     // first's device links, a second bridge would share the PLC's line, a

@@ -45,6 +45,8 @@ pub fn spawn(sim: &Arc<Sim>, domain: &Domain) -> Result<Option<JoinHandle<()>>> 
     let thread = std::thread::Builder::new()
         .name("camera".into())
         .spawn(move || {
+            // Rendering is bulk work: never at the device loops' priority.
+            shared::rt::leave_realtime();
             let result = (|| -> Result<()> {
                 let mesh = Mesh::open("sim-camera", &domain)?;
                 let frames = mesh.publisher(topics::SIM_FRAME)?;

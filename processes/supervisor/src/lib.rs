@@ -1,6 +1,6 @@
 //! The supervisor: `forkmesh up`. Starts the processes of config/mesh.toml in
 //! dependency order, each once what it depends on is ready; reaps every child
-//! (it is their parent, so a death is seen within one tick); detects a hang by
+//! (it is their parent and waits on their pidfds, so a death wakes it at once); detects a hang by
 //! a missed heartbeat and kills it; cleans the dead node's iceoryx2 resources;
 //! restarts per policy with back-off and keeps a death history. Publishes
 //! supervisor/status; when restarts are exhausted it declares a safe stop (the
@@ -17,6 +17,7 @@
 
 pub mod launch;
 pub mod policy;
+mod reap;
 
 pub use launch::Launch;
 
@@ -137,6 +138,8 @@ struct Managed {
     spec: ProcessSpec,
     state: ProcState,
     child: Option<Child>,
+    /// The child's pidfd, readable once it exited ([`reap`]).
+    pidfd: Option<std::os::fd::OwnedFd>,
     started: Option<Instant>,
     started_ns: u64,
     ready: bool,
@@ -154,6 +157,8 @@ struct Managed {
     expected_exit: bool,
     /// Why it was killed by the supervisor (a hang), for the history.
     kill_cause: Option<String>,
+    /// Its real-time scheduling was refused, and that was said.
+    rt_warned: bool,
 }
 
 pub struct Supervisor {
@@ -170,13 +175,43 @@ pub struct Supervisor {
 }
 
 fn spawn(spec: &ProcessSpec, domain: &Domain) -> Result<Child> {
+    use std::os::unix::process::CommandExt;
     let exe = std::env::current_exe().context("locate the forkmesh executable")?;
-    Command::new(exe)
-        .args(spec.argv())
+    let mut cmd = Command::new(exe);
+    cmd.args(spec.argv())
         .env(PARENT_ENV, std::process::id().to_string())
-        .env(PREFIX_ENV, &domain.prefix)
-        .spawn()
-        .with_context(|| format!("spawn {}", spec.name))
+        .env(PREFIX_ENV, &domain.prefix);
+    if spec.lock_memory {
+        cmd.env(shared::rt::LOCK_MEMORY_ENV, "1");
+    }
+    if let Some(prio) = spec.realtime_priority {
+        // SAFETY: between fork and exec only sched_setscheduler runs, which is
+        // async-signal-safe; a refusal is seen (and logged) by the caller.
+        unsafe {
+            cmd.pre_exec(move || {
+                let _ = shared::rt::set_fifo(prio, false);
+                Ok(())
+            });
+        }
+    }
+    cmd.spawn().with_context(|| format!("spawn {}", spec.name))
+}
+
+/// Log once per process when its real-time scheduling was refused.
+fn check_realtime(spec: &ProcessSpec, pid: u32, warned: &mut bool) {
+    let Some(prio) = spec.realtime_priority else {
+        return;
+    };
+    let got = i32::try_from(pid).ok().and_then(shared::rt::policy_of);
+    if got != Some((libc::SCHED_FIFO, i32::from(prio))) && !*warned {
+        *warned = true;
+        tracing::warn!(
+            "{}: SCHED_FIFO {prio} not permitted (needs root or CAP_SYS_NICE; systemd: \
+             CPUSchedulingPolicy=fifo and LimitRTPRIO={prio}); it runs {}",
+            spec.name,
+            got.map_or("unscheduled".into(), shared::rt::describe)
+        );
+    }
 }
 
 fn signal(child: &Child, sig: i32) {
@@ -210,6 +245,7 @@ impl Supervisor {
                 spec: spec.clone(),
                 state: ProcState::Waiting,
                 child: None,
+                pidfd: None,
                 started: None,
                 started_ns: 0,
                 ready: false,
@@ -222,6 +258,7 @@ impl Supervisor {
                 last_downtime: None,
                 expected_exit: false,
                 kill_cause: None,
+                rt_warned: false,
             });
         }
         Ok(Self {
@@ -262,9 +299,19 @@ impl Supervisor {
                 .join(", "),
             self.domain.prefix
         );
+        if let Some(prio) = self.cfg.supervisor.realtime_priority {
+            match shared::rt::set_fifo(prio, true) {
+                Ok(()) => tracing::info!("supervisor: scheduled SCHED_FIFO {prio}"),
+                Err(e) => tracing::warn!(
+                    "supervisor: SCHED_FIFO {prio} not permitted ({e}): it runs at normal priority"
+                ),
+            }
+        }
         let mut last_tick = Instant::now();
         while !self.stop_requested() {
-            if !self.mesh.sleep(tick) {
+            // A child's death ends the wait at once; so does a signal.
+            reap::wait_any(self.children.iter().filter_map(|c| c.pidfd.as_ref()), tick);
+            if !self.mesh.running() {
                 if let Some(stop) = &self.stop {
                     stop.store(true, Ordering::SeqCst);
                 }
@@ -409,13 +456,13 @@ impl Supervisor {
     }
 
     fn start_child(&mut self, i: usize) {
-        // A dead predecessor's ports must not linger in the services it used.
-        self.mesh.cleanup_dead_nodes();
         let c = &mut self.children[i];
         c.started_ns = now_ns();
         match spawn(&c.spec, &self.domain) {
             Ok(child) => {
                 tracing::info!("{} started (pid {})", c.spec.name, child.id());
+                c.pidfd = reap::pidfd(child.id());
+                check_realtime(&c.spec, child.id(), &mut c.rt_warned);
                 c.child = Some(child);
                 c.state = ProcState::Starting;
                 c.started = Some(Instant::now());
@@ -431,6 +478,11 @@ impl Supervisor {
                     Some(Instant::now() + policy::backoff(&self.cfg.supervisor, c.consecutive));
             }
         }
+        // A dead predecessor's ports must not linger in the services it
+        // used: removed while the successor execs and loads its
+        // configuration, not before it is started (iceoryx2 keeps a
+        // service's port list consistent under concurrent change).
+        self.mesh.cleanup_dead_nodes();
     }
 
     fn kill(&mut self, i: usize, cause: String) {
@@ -446,6 +498,7 @@ impl Supervisor {
         let now_s = self.now_s();
         let c = &mut self.children[i];
         c.child = None;
+        c.pidfd = None;
         c.ready = false;
         c.last_exit = Some(exit);
         c.started = None;

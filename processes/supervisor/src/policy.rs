@@ -61,11 +61,16 @@ pub fn restarts(kind: RestartType, exit: Exit) -> bool {
     }
 }
 
-/// Back-off before restart number `consecutive` (0 = first): initial * 2^n, capped.
+/// Back-off before restart number `consecutive` since the last stable run
+/// (0 = the first): none for the first, so that a process that had been
+/// running well is back before the vehicle notices (as an OTP supervisor
+/// restarts a child at once); then initial * 2^(n-1), capped, so that a crash
+/// loop slows down and the restart intensity decides.
 pub fn backoff(cfg: &SupervisorConfig, consecutive: u32) -> Duration {
-    let ms = cfg
-        .backoff_initial_ms
-        .saturating_mul(1u64 << consecutive.min(20));
+    let Some(n) = consecutive.checked_sub(1) else {
+        return Duration::ZERO;
+    };
+    let ms = cfg.backoff_initial_ms.saturating_mul(1u64 << n.min(20));
     Duration::from_millis(ms.min(cfg.backoff_max_ms))
 }
 
@@ -106,6 +111,7 @@ mod tests {
             backoff_max_ms: 1000,
             stable_after_s: 5.0,
             ready_timeout_ms: 1000,
+            realtime_priority: None,
         }
     }
 
@@ -121,10 +127,10 @@ mod tests {
     }
 
     #[test]
-    fn backoff_doubles_and_caps() {
+    fn the_first_restart_is_immediate_then_backoff_doubles_and_caps() {
         let c = cfg();
-        let ms: Vec<u128> = (0..6).map(|n| backoff(&c, n).as_millis()).collect();
-        assert_eq!(ms, vec![100, 200, 400, 800, 1000, 1000]);
+        let ms: Vec<u128> = (0..7).map(|n| backoff(&c, n).as_millis()).collect();
+        assert_eq!(ms, vec![0, 100, 200, 400, 800, 1000, 1000]);
         assert_eq!(backoff(&c, 200).as_millis(), 1000, "no overflow");
     }
 

@@ -31,6 +31,11 @@ pub struct SupervisorConfig {
     pub stable_after_s: f64,
     /// A started process must be ready within this, or it counts as failed.
     pub ready_timeout_ms: u64,
+    /// The supervisor's own thread under SCHED_FIFO at this priority where
+    /// permitted, so that a death is seen and a restart made however busy
+    /// the machine is (see [`ProcessSpec::realtime_priority`]).
+    #[serde(default)]
+    pub realtime_priority: Option<u8>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -70,6 +75,15 @@ pub struct ProcessSpec {
     /// Only started with the simulator (`forkmesh up --sim`).
     #[serde(default)]
     pub sim_only: bool,
+    /// Run under SCHED_FIFO at this priority (1-99) where permitted (root,
+    /// CAP_SYS_NICE, or systemd's CPUSchedulingPolicy / LimitRTPRIO); where
+    /// not, at normal priority with a log line that says so.
+    #[serde(default)]
+    pub realtime_priority: Option<u8>,
+    /// Lock the process's memory (mlockall) so that a page fault never
+    /// delays its cycle; refused (RLIMIT_MEMLOCK) with a log line.
+    #[serde(default)]
+    pub lock_memory: bool,
 }
 
 /// Topics a process can be declared ready by.
@@ -149,6 +163,17 @@ impl MeshConfig {
         if !positive(s.stable_after_s) {
             return Err(src.invalid("supervisor.stable_after_s", "must be positive"));
         }
+        if let Some(prio) = s.realtime_priority
+            && !(1..=crate::rt::MAX_PRIORITY).contains(&prio)
+        {
+            return Err(src.invalid(
+                "supervisor.realtime_priority",
+                format!(
+                    "{prio}: SCHED_FIFO priorities are 1-{}",
+                    crate::rt::MAX_PRIORITY
+                ),
+            ));
+        }
         let mut seen = HashSet::new();
         for (i, p) in self.processes.iter().enumerate() {
             let bad = |key: &str, reason: String| src.invalid_in_array("process", i, key, reason);
@@ -190,6 +215,17 @@ impl MeshConfig {
             }
             if !(1..=MAX_MS as u64).contains(&p.stop_timeout_ms) {
                 return Err(bad("stop_timeout_ms", "must be 1 ms to one hour".into()));
+            }
+            if let Some(prio) = p.realtime_priority
+                && !(1..=crate::rt::MAX_PRIORITY).contains(&prio)
+            {
+                return Err(bad(
+                    "realtime_priority",
+                    format!(
+                        "{prio}: SCHED_FIFO priorities are 1-{} (the kernel's own threads use 99)",
+                        crate::rt::MAX_PRIORITY
+                    ),
+                ));
             }
         }
         Ok(())
