@@ -64,3 +64,38 @@ fn scans_show_the_walls_of_the_map_at_the_right_ranges() {
     assert!(worst < 60.0, "worst range error {worst:.1} mm");
     eprintln!("{checked} steps checked against the map, worst error {worst:.1} mm");
 }
+
+/// A restarted driver adopts the stream its killed predecessor started (no
+/// quit, no drain, no start-up exchange); a driver that finds the sensor
+/// quiet starts it up in full. Before, every start sent QT, waited 120 ms
+/// and went through SCIP2.0, VV, PP, BM and MD: about a quarter of a second.
+#[test]
+fn a_restarted_driver_adopts_the_running_stream() {
+    let mut t = TestMesh::new("lrf_adopt");
+    t.start_sim().spawn("lrf");
+    let obs = t.observer();
+    let scans = obs.subscriber(topics::SCAN).unwrap();
+    wait_until(Duration::from_secs(20), || {
+        scans.latest().unwrap().filter(|s| s.is_valid())
+    })
+    .unwrap_or_else(|| panic!("no valid scans\n{}", t.logs()));
+    assert!(
+        t.log("lrf").contains("URG: streaming\n"),
+        "{}",
+        t.log("lrf")
+    );
+    t.kill("lrf");
+    let killed = shared::clock::now_ns();
+    t.spawn_args("successor", &["run", "lrf"]);
+    let scan = wait_until(Duration::from_secs(20), || {
+        scans
+            .latest()
+            .unwrap()
+            .filter(|s| s.is_valid() && s.stamp_ns > killed)
+    })
+    .unwrap_or_else(|| panic!("no scan from the successor\n{}", t.logs()));
+    assert_eq!(scan.count as usize, shared::msg::SCAN_STEPS);
+    let log = t.log("successor");
+    assert!(log.contains("adopted the stream"), "{log}");
+    assert!(!log.contains("SOKUIKI"), "went through the start-up: {log}");
+}

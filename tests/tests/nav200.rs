@@ -37,3 +37,34 @@ fn poses_arrive_near_the_truth_at_the_poll_rate() {
     assert!((5.0..=11.0).contains(&rate), "pose rate {rate:.1} Hz");
     assert!(worst < 0.03, "worst position error {worst} m");
 }
+
+/// A restarted driver finds the unit still positioning and adopts it: no
+/// standby and positioning again, which would cost the fix for one
+/// revolution (125 ms at 8 Hz). A unit in standby is set up in full.
+#[test]
+fn a_restarted_driver_adopts_a_unit_still_positioning() {
+    let mut t = TestMesh::new("nav200_adopt");
+    t.start_sim().spawn("nav200");
+    let obs = t.observer();
+    let poses = obs.subscriber(topics::POSE).unwrap();
+    wait_until(Duration::from_secs(20), || {
+        poses.latest().unwrap().filter(|p| p.valid)
+    })
+    .unwrap_or_else(|| panic!("no valid pose\n{}", t.logs()));
+    assert!(
+        t.log("nav200").contains("NAV200: positioning\n"),
+        "{}",
+        t.log("nav200")
+    );
+    t.kill("nav200");
+    let killed = shared::clock::now_ns();
+    t.spawn_args("successor", &["run", "nav200"]);
+    let first = wait_until(Duration::from_secs(20), || {
+        poses.latest().unwrap().filter(|p| p.stamp_ns > killed)
+    })
+    .unwrap_or_else(|| panic!("no pose from the successor\n{}", t.logs()));
+    // Its very first answer is a fix: the unit never left positioning.
+    assert!(first.valid, "{first:?}");
+    let log = t.log("successor");
+    assert!(log.contains("positioning (the unit was already)"), "{log}");
+}

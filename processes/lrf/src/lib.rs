@@ -89,7 +89,26 @@ fn report(scans: &Pub<Scan>, c: &mut Counters, status: [u8; 2], flags: u16) -> R
     Ok(())
 }
 
+/// The URG-04LX's scan period (600 rpm).
+const SCAN_PERIOD: Duration = Duration::from_millis(100);
+
+/// The continuous scan this driver asks for: every step, 3-character
+/// encoding, every `skip + 1`-th scan, for ever.
+fn stream_request(skip: u8) -> Request {
+    Request::new(Command::Scan(ScanRequest::full(
+        Encoding::Three,
+        Some(Continuous {
+            interval: skip.min(9),
+            scans: 0,
+        }),
+    )))
+}
+
 /// One connection to the sensor: start-up, then stream until an error.
+/// A sensor that already streams what this driver would ask for (a
+/// predecessor started it and was killed) is adopted as it is: its next scan
+/// is published, with no quit, no wait for the line to drain and no
+/// start-up exchange, so a restarted driver is back within one scan.
 fn session(
     mesh: &Mesh,
     line: &mut Line,
@@ -99,17 +118,66 @@ fn session(
     timeout: Duration,
 ) -> Result<()> {
     let mut parser = ReplyParser::new();
+    let md = stream_request(skip);
+    // One interval of the stream and a margin: a scan arrives within it.
+    let window = SCAN_PERIOD * (u32::from(skip.min(9)) + 1) + Duration::from_millis(30);
+    if adopt(line, &mut parser, scans, c, &md, window)? {
+        tracing::info!("URG: streaming (adopted the stream already running)");
+    } else {
+        start_up(line, &mut parser, c, &md, timeout)?;
+        tracing::info!("URG: streaming");
+    }
+    stream(mesh, line, &mut parser, scans, c, timeout)
+}
+
+/// Watch the line for `window`: true, with the scan published, when a scan
+/// of exactly `md`'s stream arrives (the echo says start, end, cluster,
+/// interval and "for ever"), false when none does.
+fn adopt(
+    line: &mut Line,
+    parser: &mut ReplyParser,
+    scans: &Pub<Scan>,
+    c: &mut Counters,
+    md: &Request,
+    window: Duration,
+) -> Result<bool> {
+    let echo = md.echo();
+    let deadline = Instant::now() + window;
+    let mut buf = [0u8; 4096];
+    while Instant::now() < deadline {
+        let (bytes, stamp_ns) = line.read_chunk(&mut buf, Duration::from_millis(20))?;
+        parser.push(bytes);
+        while let Some(reply) = parser.next_reply() {
+            // Half a scan (the predecessor died in mid-frame) or another
+            // stream does not count; the start-up deals with it.
+            if let Ok(r) = reply
+                && r.status == status::SCAN_DATA
+                && r.echo == echo
+                && let Ok(scan) = scan_of(&r, stamp_ns, c)
+            {
+                scans.publish(scan)?;
+                return Ok(true);
+            }
+        }
+    }
+    Ok(false)
+}
+
+/// The full start-up: quit a stream, SCIP 2.0, version, parameters (the
+/// geometry checked), laser on, the stream asked for.
+fn start_up(
+    line: &mut Line,
+    parser: &mut ReplyParser,
+    c: &mut Counters,
+    md: &Request,
+    timeout: Duration,
+) -> Result<()> {
+    *parser = ReplyParser::new();
     // Stop a stream left running by an earlier driver, then drop what it sent.
     line.write_all(&Request::new(Command::Quit).encode())?;
     std::thread::sleep(Duration::from_millis(120));
     line.clear_input();
-    let scip20 = transact(
-        line,
-        &mut parser,
-        c,
-        &Request::new(Command::Scip20),
-        timeout,
-    )?;
+    let scip20 = transact(line, parser, c, &Request::new(Command::Scip20), timeout)?;
     // 0E: the sensor is already in SCIP 2.0 mode.
     if !(scip20.status == status::OK || scip20.status == status::UNDEFINED_COMMAND) {
         bail!(
@@ -117,26 +185,14 @@ fn session(
             String::from_utf8_lossy(&scip20.status)
         );
     }
-    let vv = transact(
-        line,
-        &mut parser,
-        c,
-        &Request::new(Command::Version),
-        timeout,
-    )?;
+    let vv = transact(line, parser, c, &Request::new(Command::Version), timeout)?;
     tracing::info!(
         "URG: {} firmware {} serial {}",
         vv.field("PROD").unwrap_or("?"),
         vv.field("FIRM").unwrap_or("?"),
         vv.field("SERI").unwrap_or("?")
     );
-    let pp = transact(
-        line,
-        &mut parser,
-        c,
-        &Request::new(Command::Parameters),
-        timeout,
-    )?;
+    let pp = transact(line, parser, c, &Request::new(Command::Parameters), timeout)?;
     let param = |k: &str| pp.field(k).and_then(|v| v.parse::<u16>().ok());
     if param("AMIN") != Some(scip::FIRST_STEP)
         || param("AMAX") != Some(scip::LAST_STEP)
@@ -149,13 +205,7 @@ fn session(
             param("AFRT")
         );
     }
-    let bm = transact(
-        line,
-        &mut parser,
-        c,
-        &Request::new(Command::LaserOn),
-        timeout,
-    )?;
+    let bm = transact(line, parser, c, &Request::new(Command::LaserOn), timeout)?;
     // 02: the laser is already on.
     if !(bm.status == status::OK || bm.status == status::LASER_ALREADY_ON) {
         return Err(DeviceStatus {
@@ -164,14 +214,7 @@ fn session(
         }
         .into());
     }
-    let md = Request::new(Command::Scan(ScanRequest::full(
-        Encoding::Three,
-        Some(Continuous {
-            interval: skip.min(9),
-            scans: 0,
-        }),
-    )));
-    let ack = transact(line, &mut parser, c, &md, timeout)?;
+    let ack = transact(line, parser, c, md, timeout)?;
     if ack.status != status::OK {
         return Err(DeviceStatus {
             what: "MD",
@@ -179,7 +222,18 @@ fn session(
         }
         .into());
     }
-    tracing::info!("URG: streaming");
+    Ok(())
+}
+
+/// Publish the stream's scans until an error (or the process is asked to stop).
+fn stream(
+    mesh: &Mesh,
+    line: &mut Line,
+    parser: &mut ReplyParser,
+    scans: &Pub<Scan>,
+    c: &mut Counters,
+    timeout: Duration,
+) -> Result<()> {
     let mut buf = [0u8; 4096];
     let mut last_scan = Instant::now();
     while mesh.running() {

@@ -100,14 +100,32 @@ impl Driver {
     fn session(&mut self, mesh: &Mesh, line: &mut Line, poses: &Pub<Pose>) -> Result<()> {
         let mut parser = TelegramParser::for_replies();
         let base = self.dropped;
-        for req in [Request::Standby, Request::Positioning] {
-            match self.transact(line, &mut parser, &req, base)? {
-                Reply::Ack { .. } => {}
-                Reply::Error { code, .. } => bail!("{req:?} refused: {code:?}"),
-                other => bail!("{req:?}: unexpected answer {other:?}"),
+        // A unit still in positioning mode (a predecessor put it there and
+        // was killed) answers a position request: adopted as it is. Standby
+        // and positioning again would cost its fix for a revolution.
+        let adopted = match self.transact(line, &mut parser, &Request::GetPosition, base) {
+            Ok(Reply::Position(p)) => {
+                self.publish(poses, &p, self.last_stamp)?;
+                true
             }
+            _ => false,
+        };
+        if adopted {
+            tracing::info!("NAV200: positioning (the unit was already)");
+        } else {
+            for req in [Request::Standby, Request::Positioning] {
+                match self.transact(line, &mut parser, &req, base)? {
+                    Reply::Ack { .. } => {}
+                    Reply::Error { code, .. } => bail!("{req:?} refused: {code:?}"),
+                    other => bail!("{req:?}: unexpected answer {other:?}"),
+                }
+            }
+            tracing::info!("NAV200: positioning");
         }
-        tracing::info!("NAV200: positioning");
+        // The adopted answer was the first poll.
+        if adopted && !mesh.sleep(self.poll) {
+            return Ok(());
+        }
         let mut next = Instant::now();
         let mut last_answer = Instant::now();
         while mesh.running() {
