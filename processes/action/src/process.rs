@@ -373,6 +373,9 @@ impl ActionCore {
         // The time since the previous step, within (0, 2 periods]: a step on a
         // pose's arrival comes between periodic ones.
         let period = self.params.period_s;
+        if self.last_tick_ns == 0 {
+            self.continue_from_vehicle(now_ns);
+        }
         let dt = match self.last_tick_ns {
             0 => period,
             last => ((now_ns.saturating_sub(last)) as f64 * 1e-9).clamp(1e-4, 2.0 * period),
@@ -471,6 +474,33 @@ impl ActionCore {
     }
 
     /// The running law's limiter (the laws that have one).
+    /// The first step of a process goes on from what the truck does now (the
+    /// PLC's measured speed and steering, if fresh), not from rest: the
+    /// law's limiter and the stop ramp start there. An action process
+    /// restarted while the truck drives then carries on at its speed instead
+    /// of braking it to zero and accelerating again; a protective stop ramps
+    /// down from that speed. At a first start the truck stands, and this is
+    /// zero as before.
+    fn continue_from_vehicle(&mut self, now_ns: u64) {
+        let Some(v) = self
+            .vehicle
+            .filter(|v| shared::clock::age_ns(v.stamp_ns, now_ns) <= self.vehicle_deadline_ns)
+        else {
+            return;
+        };
+        let now = Command {
+            v_mps: v.speed_mps,
+            steer_rad: v.steer_rad,
+        };
+        if !now.is_finite() {
+            return;
+        }
+        self.last_out = now;
+        if let Some(l) = self.limiter() {
+            l.reset(now);
+        }
+    }
+
     fn limiter(&mut self) -> Option<&mut crate::control::Limiter> {
         match &mut self.active {
             Active::Config(c) => Some(c.limiter_mut()),
@@ -671,12 +701,130 @@ fn run_loop(
         .map_err(|e| anyhow::anyhow!("waitset pose: {e:?}"))?;
     let mut error: Option<anyhow::Error> = None;
     let (mut running, mut status_seq) = (shared::msg::ActionCommand::default(), 0u64);
-    let mut last_step = 0u64;
+    let last_step = std::cell::Cell::new(0u64);
     let deadline_ns = cfg.safety.command_deadline_ms.saturating_mul(1_000_000);
     // The last command refused (logged once, not again when republished).
     let (mut refused_seq, mut refused) = (0u64, 0u64);
     let mut last_stop = (ProtectiveStop::None, 0u8);
     let now_ns_since = |t: u64| shared::clock::now_ns().saturating_sub(t);
+    // One step: the newest command and samples in, a motor command and the
+    // status out.
+    let mut step = |pose_event: bool| -> anyhow::Result<()> {
+        if fixed.is_none()
+            && let Some(c) = command_sub.latest()?
+        {
+            let now = shared::clock::now_ns();
+            if c.seq == running.seq && c.seq != 0 {
+                // A refresh: the same command, a later deadline.
+                if c.stamp_ns >= running.stamp_ns {
+                    running = c;
+                    core.set_command_deadline(Some(command_deadline(&c, deadline_ns, now)));
+                }
+            } else if c.seq != refused_seq {
+                // A command that cannot be run is refused, never a crash:
+                // the topic keeps it (history 1) for the next action
+                // process, so a crash would be a crash loop. The vehicle
+                // stands.
+                // The port refused non-finite goals, limits and fork
+                // heights (shared::validate); the core refuses a speed
+                // limit below v_min.
+                match goal_of(&c).and_then(|goal| core.command_with(&goal, limits_of(&c))) {
+                    Ok(()) => {
+                        tracing::info!(
+                            "action command {}: {:?}",
+                            c.seq,
+                            ActionMode::from_u8(c.mode)
+                        );
+                        core.set_command_deadline(Some(command_deadline(&c, deadline_ns, now)));
+                        running = c;
+                    }
+                    Err(e) => {
+                        refused_seq = c.seq;
+                        refused += 1;
+                        tracing::warn!(
+                            "action command {} refused ({refused} so far): {e:#}; standing",
+                            c.seq
+                        );
+                        core.command(&ActionGoal::Idle)?;
+                    }
+                }
+            }
+        }
+        // Order: odometry, then the fix, then the scan (placed with the
+        // freshest pose).
+        if let Some(v) = vehicle_sub.latest()? {
+            core.on_vehicle(v);
+        }
+        if let Some(p) = pose_sub.latest()? {
+            core.on_pose(p);
+            if pose_event {
+                core.triggered_by(source_kind::POSE, shared::clock::now_ns());
+            }
+        }
+        if let Some(s) = scan_sub.latest()? {
+            core.on_scan(&s);
+        }
+        for s in [
+            pose_sub.listener(),
+            scan_sub.listener(),
+            vehicle_sub.listener(),
+            command_sub.listener(),
+        ] {
+            let _ = s.try_wait(|_| {});
+        }
+        let now = shared::clock::now_ns();
+        last_step.set(now);
+        let (msg, st) = core.tick(now);
+        commands.publish(msg)?;
+        let stop = match st.protective {
+            ProtectiveStop::Stale => (st.protective, st.stale_inputs),
+            p => (p, 0),
+        };
+        if stop != last_stop {
+            match st.protective {
+                ProtectiveStop::None => tracing::info!("protective stop released"),
+                ProtectiveStop::Stale => tracing::warn!(
+                    "protective stop: stale {}",
+                    stale_input::names(st.stale_inputs)
+                ),
+                p => tracing::warn!("protective stop: {}", p.label()),
+            }
+            last_stop = stop;
+        }
+        if now.saturating_sub(seen_saved) >= SEEN_SAVE_NS {
+            seen_saved = now;
+            seen_saver.offer(|| core.seen_snapshot(now));
+        }
+        status_seq += 1;
+        status.publish(ActionStatus {
+            stamp_ns: now,
+            seq: status_seq,
+            command_seq: running.seq,
+            step_id: running.step_id,
+            mode: running.mode,
+            reached: st.reached,
+            vp: st.reached && ActionMode::from_u8(running.mode) == ActionMode::Avoid,
+            fvp: st.reached && ActionMode::from_u8(running.mode) == ActionMode::Path,
+            ob: st.ob,
+            blocked: st.blocked,
+            stale_pose: st.stale_pose,
+            stale_scan: st.stale_scan,
+            stale_inputs: st.stale_inputs,
+            protective: st.protective as u8,
+            next_via: st.next_via.min(u32::from(u16::MAX)) as u16,
+            v_value: st.v_value,
+            distance_m: st.distance_m,
+        })?;
+        Ok(())
+    };
+    // The first step at once, on what the topics hold (their newest samples,
+    // the command a predecessor was running): a restarted process commands
+    // again within its start-up, not a period or a pose later, so the
+    // bridge's command deadline does not run out. The inputs' deadlines
+    // judge those samples as any other.
+    if mesh.running() && !stop.load(Ordering::Relaxed) {
+        step(false)?;
+    }
     let mut on_event = |id: WaitSetAttachmentId<ipc::Service>| {
         let pose_event = id.has_event_from(&on_pose);
         if !(pose_event || id.has_event_from(&tick)) {
@@ -684,7 +832,7 @@ fn run_loop(
         }
         // A periodic step right after a step on a pose's arrival adds nothing:
         // skip it, so steps stay about a period apart.
-        if !pose_event && now_ns_since(last_step) < period.as_nanos() as u64 / 2 {
+        if !pose_event && now_ns_since(last_step.get()) < period.as_nanos() as u64 / 2 {
             if !mesh.running() {
                 return CallbackProgression::Stop;
             }
@@ -693,115 +841,7 @@ fn run_loop(
         if stop.load(Ordering::Relaxed) || !mesh.running() {
             return CallbackProgression::Stop;
         }
-        let mut step = || -> anyhow::Result<()> {
-            if fixed.is_none()
-                && let Some(c) = command_sub.latest()?
-            {
-                let now = shared::clock::now_ns();
-                if c.seq == running.seq && c.seq != 0 {
-                    // A refresh: the same command, a later deadline.
-                    if c.stamp_ns >= running.stamp_ns {
-                        running = c;
-                        core.set_command_deadline(Some(command_deadline(&c, deadline_ns, now)));
-                    }
-                } else if c.seq != refused_seq {
-                    // A command that cannot be run is refused, never a crash:
-                    // the topic keeps it (history 1) for the next action
-                    // process, so a crash would be a crash loop. The vehicle
-                    // stands.
-                    // The port refused non-finite goals, limits and fork
-                    // heights (shared::validate); the core refuses a speed
-                    // limit below v_min.
-                    match goal_of(&c).and_then(|goal| core.command_with(&goal, limits_of(&c))) {
-                        Ok(()) => {
-                            tracing::info!(
-                                "action command {}: {:?}",
-                                c.seq,
-                                ActionMode::from_u8(c.mode)
-                            );
-                            core.set_command_deadline(Some(command_deadline(&c, deadline_ns, now)));
-                            running = c;
-                        }
-                        Err(e) => {
-                            refused_seq = c.seq;
-                            refused += 1;
-                            tracing::warn!(
-                                "action command {} refused ({refused} so far): {e:#}; standing",
-                                c.seq
-                            );
-                            core.command(&ActionGoal::Idle)?;
-                        }
-                    }
-                }
-            }
-            // Order: odometry, then the fix, then the scan (placed with the
-            // freshest pose).
-            if let Some(v) = vehicle_sub.latest()? {
-                core.on_vehicle(v);
-            }
-            if let Some(p) = pose_sub.latest()? {
-                core.on_pose(p);
-                if pose_event {
-                    core.triggered_by(source_kind::POSE, shared::clock::now_ns());
-                }
-            }
-            if let Some(s) = scan_sub.latest()? {
-                core.on_scan(&s);
-            }
-            for s in [
-                pose_sub.listener(),
-                scan_sub.listener(),
-                vehicle_sub.listener(),
-                command_sub.listener(),
-            ] {
-                let _ = s.try_wait(|_| {});
-            }
-            let now = shared::clock::now_ns();
-            last_step = now;
-            let (msg, st) = core.tick(now);
-            commands.publish(msg)?;
-            let stop = match st.protective {
-                ProtectiveStop::Stale => (st.protective, st.stale_inputs),
-                p => (p, 0),
-            };
-            if stop != last_stop {
-                match st.protective {
-                    ProtectiveStop::None => tracing::info!("protective stop released"),
-                    ProtectiveStop::Stale => tracing::warn!(
-                        "protective stop: stale {}",
-                        stale_input::names(st.stale_inputs)
-                    ),
-                    p => tracing::warn!("protective stop: {}", p.label()),
-                }
-                last_stop = stop;
-            }
-            if now.saturating_sub(seen_saved) >= SEEN_SAVE_NS {
-                seen_saved = now;
-                seen_saver.offer(|| core.seen_snapshot(now));
-            }
-            status_seq += 1;
-            status.publish(ActionStatus {
-                stamp_ns: now,
-                seq: status_seq,
-                command_seq: running.seq,
-                step_id: running.step_id,
-                mode: running.mode,
-                reached: st.reached,
-                vp: st.reached && ActionMode::from_u8(running.mode) == ActionMode::Avoid,
-                fvp: st.reached && ActionMode::from_u8(running.mode) == ActionMode::Path,
-                ob: st.ob,
-                blocked: st.blocked,
-                stale_pose: st.stale_pose,
-                stale_scan: st.stale_scan,
-                stale_inputs: st.stale_inputs,
-                protective: st.protective as u8,
-                next_via: st.next_via.min(u32::from(u16::MAX)) as u16,
-                v_value: st.v_value,
-                distance_m: st.distance_m,
-            })?;
-            Ok(())
-        };
-        match step() {
+        match step(pose_event) {
             Ok(()) => CallbackProgression::Continue,
             Err(e) => {
                 error = Some(e);
@@ -848,6 +888,8 @@ impl SeenSaver {
         let spawned = std::thread::Builder::new()
             .name("seen-saver".into())
             .spawn(move || {
+                // File writes: not at the control loop's priority.
+                shared::rt::leave_realtime();
                 for snap in rx {
                     if let Err(e) = checkpoint.save(&snap) {
                         tracing::warn!("seen map checkpoint {}: {e}", checkpoint.path().display());
