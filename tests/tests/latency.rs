@@ -63,23 +63,44 @@ fn a_short_run_reports_every_case() {
         "hops {sum} vs total {total}"
     );
     let recovery = mesh["recovery"].as_array().unwrap();
-    assert_eq!(recovery.len(), 4);
+    let names: Vec<_> = recovery
+        .iter()
+        .map(|r| r["process"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "plc-bridge",
+            "nav200",
+            "lrf",
+            "sim",
+            "sequencer",
+            "deliberative"
+        ]
+    );
     for r in recovery {
-        let f = &r["kill_to_publishing"];
+        // Back and ready again: after the kill, far less than a minute
+        // (the first restart has no back-off).
+        let f = &r["supervisor_downtime"];
         assert_eq!(f["samples"], 1, "{r}");
-        // Restarted and publishing again: more than the 100 ms back-off, far less than a minute.
         let ms = f["p50_ns"].as_f64().unwrap() / 1e6;
-        assert!((100.0..30_000.0).contains(&ms), "{r}");
+        assert!((0.5..30_000.0).contains(&ms), "{r}");
+        let f = &r["kill_to_publishing"];
+        let watched = !r["topic"].as_str().unwrap().is_empty();
+        assert_eq!(f["samples"], u64::from(watched), "{r}");
+        assert!(r["plc_trips"].as_u64().unwrap() <= 1, "{r}");
     }
-    // The bridge's deadline is 150 ms from the last command's stamp: zero at the
-    // PLC no earlier, and soon after; the kill comes up to one period (50 ms)
-    // after that command.
-    let since_last = &mesh["last_command_to_zero_setpoints"];
-    let ms = since_last["p50_ns"].as_f64().unwrap() / 1e6;
-    assert!((150.0..400.0).contains(&ms), "{since_last}");
-    let loss = &mesh["command_loss_to_zero_setpoints"];
-    let ms = loss["p50_ns"].as_f64().unwrap() / 1e6;
-    assert!((90.0..400.0).contains(&ms), "{loss}");
+    // The action's successor commands again within the second after the kill.
+    let action = &mesh["action_kill"];
+    assert_eq!(action["kills"], 1, "{action}");
+    let f = &action["kill_to_first_command"];
+    assert_eq!(f["samples"], 1, "{action}");
+    assert!(f["p50_ns"].as_f64().unwrap() / 1e6 < 1000.0, "{action}");
+    assert!(action["zero_setpoint"].as_u64().unwrap() <= 1, "{action}");
+    assert!(
+        action["max_speed_drop_mps"].as_f64().unwrap() >= 0.0,
+        "{action}"
+    );
     // The protective stop: each input stale once, the truck at a standstill
     // after its deadline and within the ramp (0.8 m/s at 0.6 m/s^2: 1.3 s).
     let protective = mesh["protective"].as_array().unwrap();

@@ -2,16 +2,19 @@
 //! drivers under the supervisor, in a domain and devices folder of its own.
 //!
 //! - recovery: SIGKILL of a process to its first fresh sample published again
-//!   (the supervisor restarts it), per process, several kills each;
+//!   (the supervisor restarts it), per process, several kills each; for the
+//!   bridge, whether the PLC's watchdog tripped meanwhile; for the processes
+//!   with no topic of their own to watch, the supervisor's death -> ready;
 //! - end to end: the action process drives to a configuration goal; for each
 //!   motor command computed on a pose's arrival, the time from the NAV200
 //!   driver reading the answer's last byte to the bridge writing the
 //!   set-points on the serial line, split per hop by the stamps every message
 //!   carries (driver + iceoryx2 to the action, the action's step, the action to
 //!   the bridge's write), with the wire time of the write beside it;
-//! - command loss: SIGKILL of the action process while it drives to a goal,
-//!   to zero set-points at the PLC (the bridge's command deadline), as the PLC
-//!   holds them (sim/truth at 1 kHz).
+//! - action kill: SIGKILL of the action process while it drives to a goal, to
+//!   its successor's first motor command; whether the PLC's drive set-point
+//!   fell to zero meanwhile (the bridge's command deadline), and how much the
+//!   set-point and the truck's speed fell (sim/truth at 1 kHz).
 
 use crate::report::Figures;
 use anyhow::{Context, Result, bail};
@@ -19,29 +22,56 @@ use serde::Serialize;
 use shared::clock::now_ns;
 use shared::ipc::{Domain, Mesh, Sub, clean_domain};
 use shared::msg::SupervisorStatus;
+use shared::msg::plc_status::WATCHDOG_TRIPPED;
 use shared::stats::{Latency, human};
 use shared::topics;
+use std::cell::Cell;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// Processes killed in the recovery case, with the topic that shows them back.
-pub const TARGETS: [(&str, &str); 4] = [
-    ("plc-bridge", "resource/vehicle"),
-    ("nav200", "resource/pose"),
-    ("lrf", "resource/scan"),
-    ("sim", "sim/truth"),
+/// Processes killed in the recovery case, with the topic that shows them
+/// back (None: ready by heartbeat, the supervisor's own figure only).
+pub const TARGETS: [(&str, Option<&str>); 6] = [
+    ("plc-bridge", Some("resource/vehicle")),
+    ("nav200", Some("resource/pose")),
+    ("lrf", Some("resource/scan")),
+    ("sim", Some("sim/truth")),
+    ("sequencer", None),
+    ("deliberative", None),
 ];
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Recovery {
     pub process: String,
+    /// Empty for a process ready by heartbeat.
     pub topic: String,
-    /// SIGKILL to the first fresh sample of its topic.
+    /// SIGKILL to the first fresh sample of its topic (no samples without one).
     pub kill_to_publishing: Figures,
     /// Death to ready again, as the supervisor measured it.
     pub supervisor_downtime: Figures,
+    /// Kills after which the PLC's watchdog tripped before the process was
+    /// back (looked for in every case; only a bridge kill can trip it, and
+    /// the simulator's restart starts a new, tripped PLC: not counted).
+    pub plc_trips: u32,
+}
+
+/// SIGKILL of the commanding action process while it drives.
+#[derive(Debug, Clone, Serialize)]
+pub struct ActionKill {
+    pub kills: u32,
+    /// SIGKILL -> the first motor command stamped after it (the successor's).
+    pub kill_to_first_command: Figures,
+    /// Kills after which the PLC's drive set-point fell to zero within the
+    /// second after the kill (the bridge's deadline ran out).
+    pub zero_setpoint: u32,
+    /// The largest fall of the PLC's drive set-point below its value at the
+    /// kill, within that second, over the kills (m/s).
+    pub max_setpoint_drop_mps: f64,
+    /// The same for the truck's true speed (m/s).
+    pub max_speed_drop_mps: f64,
+    pub command_deadline_ms: u64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -67,13 +97,7 @@ pub struct MeshReport {
     pub end_to_end: EndToEnd,
     pub settings: Vec<String>,
     pub recovery: Vec<Recovery>,
-    /// SIGKILL of the commanding process to zero set-points held by the PLC.
-    pub command_loss_to_zero_setpoints: Figures,
-    /// The same from the stamp of the last command it sent: the deadline plus
-    /// the bridge's reaction (the kill comes up to one command period later).
-    pub last_command_to_zero_setpoints: Figures,
-    pub command_deadline_ms: u64,
-    pub commanding_process: String,
+    pub action_kill: ActionKill,
     /// One input stale at a time -> standstill.
     pub protective: Vec<crate::protective::ProtectiveCase>,
 }
@@ -102,8 +126,8 @@ impl MeshUnderTest {
             format!("serial.plc.path=\"{}\"", dir.join("plc").display()),
             // The PLC's set-points at 1 ms resolution.
             "sim.truth_hz=1000.0".to_string(),
-            // Every kill gets the first restart's back-off (100 ms), and many
-            // kills do not add up to a safe stop.
+            // Every kill is a first restart after stable running (no
+            // back-off), and many kills do not add up to a safe stop.
             "mesh:supervisor.stable_after_s=0.5".to_string(),
             "mesh:supervisor.intensity=10000".to_string(),
         ];
@@ -204,7 +228,7 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
     );
     let mut recovery = Vec::new();
     for (name, topic) in TARGETS {
-        let (mut back, mut down) = (Latency::new(), Latency::new());
+        let (mut back, mut down, mut plc_trips) = (Latency::new(), Latency::new(), 0);
         for i in 0..kills {
             let status = wait(Duration::from_secs(60), "the mesh to be ready", || {
                 ready(&sup)
@@ -220,50 +244,93 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
             let t0 = now_ns();
             kill(pid);
             let fresh = |stamp: u64| stamp > t0;
-            wait(
-                Duration::from_secs(30),
-                &format!("{name} publishing again"),
-                || {
-                    Ok(match name {
-                        "plc-bridge" => vehicle.latest()?.filter(|v| fresh(v.stamp_ns)).map(|_| ()),
-                        "nav200" => pose
-                            .latest()?
-                            .filter(|p| p.valid && fresh(p.stamp_ns))
-                            .map(|_| ()),
-                        "lrf" => scan
-                            .latest()?
-                            .filter(|s| s.is_valid() && fresh(s.stamp_ns))
-                            .map(|_| ()),
-                        _ => truth.latest()?.filter(|s| fresh(s.stamp_ns)).map(|_| ()),
-                    })
-                },
-            )?;
-            let took = now_ns().saturating_sub(t0);
-            back.record(took);
+            // The truth is read in one place: a second reader of the topic
+            // would find its samples taken.
+            let (tripped, truth_back) = (Cell::new(false), Cell::new(false));
+            let trip_seen = || -> Result<()> {
+                if let Some(t) = truth.latest()?.filter(|t| fresh(t.stamp_ns)) {
+                    truth_back.set(true);
+                    tripped.set(tripped.get() || t.plc_status & WATCHDOG_TRIPPED != 0);
+                }
+                Ok(())
+            };
+            let mut published = None;
+            if topic.is_some() {
+                wait(
+                    Duration::from_secs(30),
+                    &format!("{name} publishing again"),
+                    || {
+                        trip_seen()?;
+                        Ok(match name {
+                            "plc-bridge" => {
+                                vehicle.latest()?.filter(|v| fresh(v.stamp_ns)).map(|_| ())
+                            }
+                            "nav200" => pose
+                                .latest()?
+                                .filter(|p| p.valid && fresh(p.stamp_ns))
+                                .map(|_| ()),
+                            "lrf" => scan
+                                .latest()?
+                                .filter(|s| s.is_valid() && fresh(s.stamp_ns))
+                                .map(|_| ()),
+                            _ => truth_back.get().then_some(()),
+                        })
+                    },
+                )?;
+                let took = now_ns().saturating_sub(t0);
+                back.record(took);
+                published = Some(took);
+            }
             let after = wait(Duration::from_secs(60), "the supervisor's report", || {
+                trip_seen()?;
                 Ok(sup.latest()?.filter(|s| {
                     s.rows().iter().any(|r| {
                         r.name() == name && r.ready && r.pid != pid && r.last_downtime_ms > 0
                     })
                 }))
             })?;
-            if let Some(r) = after.rows().iter().find(|r| r.name() == name) {
-                down.record(u64::from(r.last_downtime_ms) * 1_000_000);
+            // A trip shows within the PLC's watchdog period after the kill;
+            // look on for that long after the process is back.
+            let until = Instant::now() + Duration::from_millis(300);
+            while Instant::now() < until {
+                trip_seen()?;
+                std::thread::sleep(Duration::from_micros(500));
+            }
+            if tripped.get() && name != "sim" {
+                plc_trips += 1;
+            }
+            let downtime = after
+                .rows()
+                .iter()
+                .find(|r| r.name() == name)
+                .map(|r| u64::from(r.last_downtime_ms) * 1_000_000);
+            if let Some(d) = downtime {
+                down.record(d);
             }
             eprintln!(
-                "latency: mesh: {name} kill {}/{kills}: publishing again after {}",
+                "latency: mesh: {name} kill {}/{kills}: {}death -> ready {}{}",
                 i + 1,
-                human(took)
+                match (topic, published) {
+                    (Some(t), Some(ns)) => format!("publishing {t} again after {}, ", human(ns)),
+                    _ => String::new(),
+                },
+                downtime.map_or("?".into(), human),
+                if tripped.get() && name != "sim" {
+                    ", the PLC tripped"
+                } else {
+                    ""
+                }
             );
         }
         recovery.push(Recovery {
             process: name.into(),
-            topic: topic.into(),
+            topic: topic.unwrap_or_default().into(),
             kill_to_publishing: Figures::of(&back),
             supervisor_downtime: Figures::of(&down),
+            plc_trips,
         });
     }
-    // Command loss: the action process drives to a goal 4 m ahead and is
+    // Action kill: the action process drives to a goal 4 m ahead and is
     // SIGKILLed while it commands motion. Ahead each time: the sim's kills
     // before this put the truck back at the map's start, 3 m in front of a
     // wall it has never seen behind it, and the rear protection refuses to
@@ -271,7 +338,8 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
     // the truck well under a metre (it is stopped once the kill is measured).
     // The sequencer's part: the command, refreshed (the action stops without).
     let action_commands = shared::commander::Commander::with_defaults(&m.domain)?;
-    let (mut loss, mut since_last) = (Latency::new(), Latency::new());
+    let mut first = Latency::new();
+    let (mut zero_setpoint, mut max_sp_drop, mut max_v_drop) = (0, 0.0f64, 0.0f64);
     for i in 0..kills {
         let status = wait(Duration::from_secs(60), "the mesh to be ready", || {
             ready(&sup)
@@ -289,27 +357,10 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
             v_max_mps: 0.8,
             ..Default::default()
         });
-        // The action's own moving commands, polled often enough that none is
-        // overwritten unseen.
-        let mut last_command = 0;
-        let poll = |last: &mut u64| -> Result<()> {
-            if let Some(c) = commands
-                .latest()?
-                .filter(|c| c.mode == shared::msg::CommandMode::Auto as u8 && c.v_mps != 0.0)
-            {
-                *last = c.stamp_ns;
-            }
-            Ok(())
-        };
-        wait(
+        let at_kill = wait(
             Duration::from_secs(20),
             "the action process to move the vehicle",
-            || {
-                poll(&mut last_command)?;
-                Ok(truth
-                    .latest()?
-                    .filter(|s| s.plc_setpoint_v_mps.abs() > 0.15))
-            },
+            || Ok(truth.latest()?.filter(|s| s.plc_setpoint_v_mps.abs() > 0.3)),
         )?;
         let pid = status
             .rows()
@@ -319,18 +370,35 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
             .context("no action process")?;
         let t0 = now_ns();
         kill(pid);
-        wait(Duration::from_secs(5), "zero set-points", || {
-            poll(&mut last_command)?;
-            Ok(truth.latest()?.filter(|s| s.plc_setpoint_v_mps == 0.0))
-        })?;
-        let zero = now_ns();
-        let took = zero.saturating_sub(t0);
-        loss.record(took);
-        since_last.record_between(last_command, zero);
+        // A second of the PLC's set-point and the truck's speed, and the
+        // first command stamped after the kill: the successor's.
+        let (mut first_ns, mut min_sp, mut min_v) = (None, f64::MAX, f64::MAX);
+        while now_ns().saturating_sub(t0) < 1_000_000_000 {
+            if first_ns.is_none() {
+                first_ns = commands
+                    .latest()?
+                    .filter(|c| c.stamp_ns > t0)
+                    .map(|c| c.stamp_ns - t0);
+            }
+            if let Some(t) = truth.latest()?.filter(|t| t.stamp_ns > t0) {
+                min_sp = min_sp.min(t.plc_setpoint_v_mps);
+                min_v = min_v.min(t.v_mps);
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        let first_ns = first_ns.context("no motor command within 1 s of the action's kill")?;
+        first.record(first_ns);
+        let zero = min_sp <= 0.0;
+        zero_setpoint += u32::from(zero);
+        max_sp_drop = max_sp_drop.max(at_kill.plc_setpoint_v_mps - min_sp);
+        max_v_drop = max_v_drop.max(at_kill.v_mps - min_v);
         eprintln!(
-            "latency: mesh: action SIGKILL {}/{kills}: zero set-points after {}",
+            "latency: mesh: action SIGKILL {}/{kills}: first command after {}, set-point {:.2} -> min {:.2} m/s{}",
             i + 1,
-            human(took)
+            human(first_ns),
+            at_kill.plc_setpoint_v_mps,
+            min_sp,
+            if zero { " (ZERO)" } else { "" }
         );
         // The restarted action resumes the goal (the command topic keeps its
         // newest sample); stop it before the next round.
@@ -352,10 +420,14 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
         end_to_end,
         settings: m.settings(),
         recovery,
-        command_loss_to_zero_setpoints: Figures::of(&loss),
-        last_command_to_zero_setpoints: Figures::of(&since_last),
-        command_deadline_ms: deadline_ms,
-        commanding_process: "the action process, driving to a configuration goal".into(),
+        action_kill: ActionKill {
+            kills,
+            kill_to_first_command: Figures::of(&first),
+            zero_setpoint,
+            max_setpoint_drop_mps: max_sp_drop,
+            max_speed_drop_mps: max_v_drop,
+            command_deadline_ms: deadline_ms,
+        },
         protective,
     })
 }
@@ -474,51 +546,52 @@ impl MeshReport {
         );
         let _ = writeln!(
             s,
-            "\nmesh: recovery under the supervisor ({} kills per process, first-restart back-off 100 ms)",
+            "\nmesh: recovery under the supervisor ({} kills per process, the first restart immediate)",
             self.kills_per_process
         );
         let _ = writeln!(
             s,
-            "  {:<11} {:<17} {:>10} {:>10} {:>10}   {:>12}",
-            "process", "back when", "p50", "p90", "max", "sup. p50"
+            "  {:<12} {:<17} {:>28}   {:>28}   {:>9}",
+            "process",
+            "back when",
+            "kill -> publishing p50/p99/max",
+            "death -> ready p50/p99/max",
+            "PLC trips"
         );
+        let three = |f: &Figures| {
+            if f.samples == 0 {
+                "-".to_string()
+            } else {
+                format!("{} / {} / {}", ms(f.p50_ns), ms(f.p99_ns), ms(f.max_ns))
+            }
+        };
         for r in &self.recovery {
-            let f = &r.kill_to_publishing;
             let _ = writeln!(
                 s,
-                "  {:<11} {:<17} {:>10} {:>10} {:>10}   {:>12}",
+                "  {:<12} {:<17} {:>28}   {:>28}   {:>9}",
                 r.process,
-                r.topic,
-                ms(f.p50_ns),
-                ms(f.p90_ns),
-                ms(f.max_ns),
-                ms(r.supervisor_downtime.p50_ns)
+                if r.topic.is_empty() {
+                    "its heartbeat"
+                } else {
+                    &r.topic
+                },
+                three(&r.kill_to_publishing),
+                three(&r.supervisor_downtime),
+                r.plc_trips
             );
         }
+        let a = &self.action_kill;
         let _ = writeln!(
             s,
-            "  command loss ({}; bridge deadline {} ms):",
-            self.commanding_process, self.command_deadline_ms
+            "  action SIGKILL while driving (bridge deadline {} ms), {} kills: kill -> first command {}; \
+             set-point fell to zero {} times; largest fall: set-point {:.3} m/s, speed {:.3} m/s",
+            a.command_deadline_ms,
+            a.kills,
+            three(&a.kill_to_first_command),
+            a.zero_setpoint,
+            a.max_setpoint_drop_mps,
+            a.max_speed_drop_mps
         );
-        for (what, f) in [
-            (
-                "SIGKILL -> zero set-points at the PLC",
-                &self.command_loss_to_zero_setpoints,
-            ),
-            (
-                "last command -> zero set-points at the PLC",
-                &self.last_command_to_zero_setpoints,
-            ),
-        ] {
-            let _ = writeln!(
-                s,
-                "    {what:<44} n {}  p50 {}  p90 {}  max {}",
-                f.samples,
-                ms(f.p50_ns),
-                ms(f.p90_ns),
-                ms(f.max_ns)
-            );
-        }
         s.push_str(&crate::protective::table(&self.protective));
         s
     }
