@@ -1,8 +1,9 @@
 //! From a frame to the pallet configuration, as plain values (no I/O):
 //!
-//! 1. [`Measurer`]: detect tag36h11 tags, keep the configured id, measure its
-//!    border edges, fit the upright tag pose and turn it into the pallet face's
-//!    pose in the carriage frame, with its estimated 1-sigma errors;
+//! 1. [`Measurer`]: detect tag36h11 tags, keep the id of the pallet to
+//!    engage, measure its border edges, fit the upright tag pose and turn it
+//!    into the pallet face's pose in the carriage frame, with its estimated
+//!    1-sigma errors;
 //! 2. [`Tracker`]: with the vehicle pose (and fork height) at the frame's stamp,
 //!    the pallet configuration in the world; a jump from the last valid
 //!    estimate is not valid until it is confirmed.
@@ -102,6 +103,18 @@ impl Measurer {
 
     pub fn config(&self) -> &CameraConfig {
         &self.cfg
+    }
+
+    /// The id of the tag to measure: vehicle.toml's until the plan names the
+    /// pallet to engage ([`crate::wanted::engage_tag`]).
+    pub fn tag_id(&self) -> u32 {
+        self.cfg.tag_id
+    }
+
+    /// Measure the tag `id` from now on; every other id in view is told apart
+    /// from it by its code and is not measured.
+    pub fn set_tag(&mut self, id: u32) {
+        self.cfg.tag_id = id;
     }
 
     /// Measure the pallet in a grey frame. Quality = (1 - the larger of the
@@ -365,6 +378,16 @@ impl Tracker {
                 dtheta_rad: dt,
             }),
             ..ok
+        }
+    }
+
+    /// Track the tag `id` from now on: another pallet's estimates are no
+    /// reference for the jump gate, so a change of id starts afresh.
+    pub fn set_tag(&mut self, id: u32) {
+        if id != self.tag_id {
+            self.tag_id = id;
+            self.last = None;
+            self.candidate = None;
         }
     }
 

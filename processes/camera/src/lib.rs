@@ -1,7 +1,8 @@
 //! Resource layer: the webcam. Detects the pallet's AprilTag (tag36h11) in each
 //! frame, estimates its pose and publishes the pallet configuration (x_g, y_g,
 //! theta_g, z_g) in the world frame on resource/pallet; reads sim/frame (or a
-//! V4L2 webcam, feature `v4l2`) and resource/pose. Also the pinhole renderer
+//! V4L2 webcam, feature `v4l2`), resource/pose and deliberative/plan (the tag
+//! of the pallet to engage). Also the pinhole renderer
 //! the simulator publishes sim/frame with.
 
 // Pixel and cell grids read clearer with their indices.
@@ -19,6 +20,7 @@ pub mod render;
 pub mod source;
 pub mod tag36h11;
 pub mod testkit;
+pub mod wanted;
 
 pub use config::{CameraConfig, CameraMount};
 pub use estimate::{Estimate, Measured, Measurer, Rejection, Tracker};

@@ -1,5 +1,7 @@
 //! The camera process: frames in (sim/frame or a webcam), resource/pose and
 //! resource/vehicle (fork height) in, resource/pallet out at the configured rate.
+//! deliberative/plan in: the tag measured is the one of the pallet the running
+//! task names ([`crate::wanted`]); vehicle.toml's `camera.tag_id` until then.
 //!
 //! A frame is measured as soon as it arrives, in place in shared memory; its
 //! result then waits until a vehicle pose newer than the frame's stamp has
@@ -162,6 +164,7 @@ fn frames_loop(
     histories: Shared,
 ) -> Result<()> {
     let pallets = mesh.publisher(topics::PALLET)?;
+    let plans = mesh.subscriber(topics::PLAN)?;
     let waitset = WaitSetBuilder::new().create::<ipc::Service>()?;
     let _g_frame = match source.listener() {
         Some(l) => Some(waitset.attach_notification(l)?),
@@ -199,6 +202,9 @@ fn frames_loop(
         if shared::ipc::terminates(r) {
             break;
         }
+        if let Some(id) = plans.latest()?.as_ref().and_then(crate::wanted::engage_tag) {
+            st.want(id);
+        }
         source.drain();
         source.poll(&mut |frame| {
             st.on_frame(frame.stamp_ns, frame.pixels, frame.width, frame.height)
@@ -210,6 +216,16 @@ fn frames_loop(
 }
 
 impl State {
+    /// Measure the tag `id` from the next frame on.
+    fn want(&mut self, id: u32) {
+        if id != self.measurer.tag_id() {
+            tracing::info!("camera: now measuring tag36h11 id {id} (the task's pallet)");
+            self.measurer.set_tag(id);
+            self.tracker.set_tag(id);
+            self.cam.tag_id = id;
+        }
+    }
+
     fn on_frame(&mut self, stamp_ns: u64, pixels: &[u8], width: usize, height: usize) {
         self.last_frame = Instant::now();
         // The configured rate: frames that come faster are skipped.

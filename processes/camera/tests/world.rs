@@ -1,6 +1,7 @@
 //! The simulator's use: a map's walls and racks and a pallet at a station,
 //! rendered from a vehicle approaching it, then measured; a second pallet with
-//! another id in view does not disturb the measurement.
+//! another id in view does not disturb the measurement; of two pallets with
+//! their own tags, the one the task names is measured.
 
 use camera::CameraModel;
 use camera::render::{RenderOptions, Renderer, Scene, SimPallet};
@@ -90,4 +91,49 @@ fn another_pallet_in_view_with_another_id_does_not_disturb() {
     assert_eq!(e.tag_id, cam.tag_id);
     let dp = (e.pallet.x_m - ours.x_m).hypot(e.pallet.y_m - ours.y_m);
     assert!(dp < 0.02, "{dp}");
+}
+
+/// Two pallets side by side with tags 3 and 7, neither vehicle.toml's id:
+/// the camera measures the one whose tag the task names, each where it
+/// stands, and switching from one to the other is no jump of one pallet.
+#[test]
+fn of_two_pallets_in_view_the_one_the_task_names_is_measured() {
+    let cam = CameraConfig::default();
+    let a = PalletPose::new(3.0, 0.5, 0.08, 0.0);
+    let b = PalletPose::new(3.2, -0.9, -0.12, 0.0);
+    let tag = cam.tag_placement();
+    let mut scene = Scene::new();
+    for (pose, tag_id) in [(a, 3), (b, 7)] {
+        scene.add_pallet(&SimPallet { pose, tag_id }, &tag, &Default::default());
+    }
+    let vehicle = Pose2::new(0.0, 0.0, 0.0);
+    let mut r = Renderer::new(&cam, scene, RenderOptions::default());
+    let mut img = vec![0u8; 640 * 480];
+    r.render(&vehicle, 0.0, &mut img);
+    let mut m = Measurer::new(&cam).unwrap();
+    let mut t = Tracker::new(&cam);
+    // vehicle.toml's id (1) is on neither pallet.
+    let e = t.update(
+        &m.measure(1_000_000_000, &img, 640, 480),
+        Some(vehicle),
+        0.0,
+    );
+    assert!(
+        !e.valid && matches!(e.rejection, Some(camera::Rejection::OtherId(_))),
+        "{e:?}"
+    );
+    for (k, (id, truth)) in [(3, a), (7, b), (3, a)].into_iter().enumerate() {
+        m.set_tag(id);
+        t.set_tag(id);
+        let stamp = 2_000_000_000 + k as u64 * 500_000_000;
+        let e = t.update(&m.measure(stamp, &img, 640, 480), Some(vehicle), 0.0);
+        assert!(e.valid, "tag {id}: {e:?}");
+        assert_eq!(e.tag_id, id);
+        let dp = (e.pallet.x_m - truth.x_m).hypot(e.pallet.y_m - truth.y_m);
+        let dh = wrap(e.pallet.theta_rad - truth.theta_rad).abs();
+        assert!(
+            dp < 0.02 && dh < 1.5f64.to_radians(),
+            "tag {id}: {dp} m {dh} rad"
+        );
+    }
 }
