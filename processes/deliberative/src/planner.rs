@@ -3,6 +3,9 @@
 //! lengths, the heuristic the straight-line distance to the goal (admissible),
 //! so the path is the shortest through the graph. Edges that failed (the
 //! sequencer's timeout in collision avoidance) are left out of a replan.
+//! A point off the graph (a station's approach, where the vehicle stands)
+//! joins it at the nearest point of the nearest edge ([`Graph::join`]), so a
+//! station between two via points is entered from the aisle beside it.
 
 use pathfinding::prelude::astar;
 use shared::map::Map;
@@ -27,6 +30,26 @@ pub struct Path {
     pub points: Vec<(f64, f64)>,
     pub length_m: f64,
 }
+
+/// Where a point off the graph joins it: the nearest point of the nearest
+/// edge `a`-`b` (`a` itself when that is a via point's place).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Join {
+    pub a: usize,
+    pub b: usize,
+    pub x: f64,
+    pub y: f64,
+}
+
+impl Join {
+    /// The join is a via point itself.
+    pub fn node(&self) -> Option<usize> {
+        (self.a == self.b).then_some(self.a)
+    }
+}
+
+/// Closer than this to a via point, a join is that via point.
+pub const AT_NODE_M: f64 = 0.5;
 
 /// The via-point graph of a map.
 #[derive(Debug, Clone)]
@@ -80,6 +103,58 @@ impl Graph {
     fn dist(&self, i: usize, j: usize) -> f64 {
         let (a, b) = (self.xy[i], self.xy[j]);
         (a.0 - b.0).hypot(a.1 - b.1)
+    }
+
+    /// The place of a graph node.
+    pub fn xy(&self, node: usize) -> Option<(f64, f64)> {
+        self.xy.get(node).copied()
+    }
+
+    /// The nearest point to (x, y) of the nearest edge; a via point without
+    /// edges joins as itself. Within [`AT_NODE_M`] of an edge's end, the join
+    /// is that via point. `None` for a graph without via points.
+    pub fn join(&self, x: f64, y: f64) -> Option<Join> {
+        let mut best: Option<(f64, Join)> = None;
+        let mut offer = |d: f64, j: Join| {
+            if best.is_none_or(|(bd, _)| d < bd) {
+                best = Some((d, j));
+            }
+        };
+        for (i, &(ax, ay)) in self.xy.iter().enumerate() {
+            let at = |x, y| Join { a: i, b: i, x, y };
+            offer((ax - x).hypot(ay - y), at(ax, ay));
+            for &j in self.adjacency[i].iter().filter(|&&j| j > i) {
+                let (bx, by) = self.xy[j];
+                let (dx, dy) = (bx - ax, by - ay);
+                let len2 = dx * dx + dy * dy;
+                if len2 <= 0.0 {
+                    continue;
+                }
+                let t = (((x - ax) * dx + (y - ay) * dy) / len2).clamp(0.0, 1.0);
+                let (px, py) = (ax + t * dx, ay + t * dy);
+                let len = len2.sqrt();
+                let j = if t * len < AT_NODE_M {
+                    at(ax, ay)
+                } else if (1.0 - t) * len < AT_NODE_M {
+                    Join {
+                        a: j,
+                        b: j,
+                        x: bx,
+                        y: by,
+                    }
+                } else {
+                    Join {
+                        a: i,
+                        b: j,
+                        x: px,
+                        y: py,
+                    }
+                };
+                // Snapping moves the join by < AT_NODE_M; rank by the edge's distance.
+                offer((px - x).hypot(py - y), j);
+            }
+        }
+        best.map(|(_, j)| j)
     }
 
     /// The via point nearest to (x, y).

@@ -11,7 +11,7 @@
 //! at the approach pose the carriage is `approach_m` from the face, where the
 //! camera measures the pallet and from where the last via point leads in.
 
-use crate::planner::{Graph, PlanError};
+use crate::planner::{AT_NODE_M, Graph, Join, PlanError};
 use shared::config::{MissionParams, TaskSpec, VehicleConfig};
 use shared::geometry::Pose2;
 use shared::map::{Map, Station};
@@ -101,8 +101,8 @@ pub struct Site {
     pub engaged: Pose2,
     pub approach: Pose2,
     pub z_m: f64,
-    /// The graph node the approach is entered from.
-    pub entry: usize,
+    /// Where the approach joins the graph.
+    pub entry: Join,
 }
 
 pub struct TaskPlanner {
@@ -114,8 +114,20 @@ pub struct TaskPlanner {
     fork_speed_mps: f64,
 }
 
-/// Closer than this to a via point, the vehicle starts at the via point itself.
-const AT_NODE_M: f64 = 0.5;
+/// Append `v` to a route: a point within [`AT_NODE_M`] of the last one is
+/// the same place (a via point stands for a free point there, the vehicle at
+/// a via point starts at the via point itself).
+fn push(via: &mut Vec<Via>, v: Via) {
+    if let Some(last) = via.last().copied()
+        && (last.x - v.x).hypot(last.y - v.y) < AT_NODE_M
+    {
+        if last.node.is_some() && (v.node.is_none() || v.node == last.node) {
+            return;
+        }
+        via.pop();
+    }
+    via.push(v);
+}
 
 fn polyline_length(points: &[Via]) -> f64 {
     points
@@ -152,7 +164,10 @@ impl TaskPlanner {
         let approach_m = s.approach_m.unwrap_or(self.params.approach_m);
         let engaged = face.compose(-(self.front_m + self.params.engage_gap_m), 0.0, 0.0);
         let approach = face.compose(-(self.front_m + approach_m), 0.0, 0.0);
-        let entry = self.nearest_node(approach.x, approach.y)?;
+        let entry = self
+            .graph
+            .join(approach.x, approach.y)
+            .ok_or(TaskError::NoGraph)?;
         Ok(Site {
             name: name.to_string(),
             engaged,
@@ -162,13 +177,11 @@ impl TaskPlanner {
         })
     }
 
-    fn nearest_node(&self, x: f64, y: f64) -> Result<usize, TaskError> {
-        let name = self.graph.nearest(x, y).ok_or(TaskError::NoGraph)?;
-        self.graph.node(name).ok_or(TaskError::NoGraph)
-    }
-
     /// Travel from `from` to the approach pose of `to`, over the graph from
-    /// `start` (else the node nearest to `from`), without `failed` edges.
+    /// the via point `start` (a replan: where the failed leg began), else from
+    /// where `from` joins the graph, without `failed` edges. A join on an edge
+    /// leads on to either end of it, whichever makes the shorter route; start
+    /// and goal on one edge go straight along it.
     pub fn travel(
         &self,
         from: Pose2,
@@ -177,47 +190,96 @@ impl TaskPlanner {
         failed: &[(usize, usize)],
         fork_m: f64,
     ) -> Result<Step, TaskError> {
+        let g = &self.graph;
         let start = match start {
-            Some(n) => n,
-            None => self.nearest_node(from.x, from.y)?,
-        };
-        let name = |n: usize| self.graph.name(n).unwrap_or("?").to_string();
-        let failed: Vec<(String, String)> =
-            failed.iter().map(|&(a, b)| (name(a), name(b))).collect();
-        let path = self
-            .graph
-            .shortest(&name(start), &name(to.entry), &failed)?;
-        let mut via = vec![Via {
-            node: None,
-            x: from.x,
-            y: from.y,
-        }];
-        for (n, (x, y)) in path.via_points.iter().zip(&path.points) {
-            let node = self.graph.node(n);
-            let last = via[via.len() - 1];
-            if (last.x - x).hypot(last.y - y) < AT_NODE_M && last.node.is_none() {
-                via.pop(); // the vehicle stands at this via point already
+            Some(n) => {
+                let (x, y) = g
+                    .xy(n)
+                    .ok_or_else(|| PlanError::UnknownViaPoint(format!("#{n}")))?;
+                Join { a: n, b: n, x, y }
             }
-            via.push(Via { node, x: *x, y: *y });
+            None => g.join(from.x, from.y).ok_or(TaskError::NoGraph)?,
+        };
+        let goal = to.entry;
+        let name = |n: usize| g.name(n).unwrap_or("?").to_string();
+        let failed_names: Vec<(String, String)> =
+            failed.iter().map(|&(a, b)| (name(a), name(b))).collect();
+        let is_failed = |a: usize, b: usize| {
+            failed
+                .iter()
+                .any(|&(p, q)| (p, q) == (a, b) || (q, p) == (a, b))
+        };
+        // Nodes of joins and paths are the graph's own.
+        let at = |n: usize| g.xy(n).unwrap_or((f64::NAN, f64::NAN));
+        let dist = |j: &Join, n: usize| {
+            let (x, y) = at(n);
+            (j.x - x).hypot(j.y - y)
+        };
+        let ends = |j: &Join| {
+            let mut v = vec![j.a];
+            if j.b != j.a && !is_failed(j.a, j.b) {
+                v.push(j.b);
+            }
+            v
+        };
+        // (length, via points between the joins)
+        let mut best: Option<(f64, Vec<usize>)> = None;
+        let same_edge = start.node().is_none()
+            && goal.node().is_none()
+            && (start.a, start.b) == (goal.a, goal.b)
+            && !is_failed(start.a, start.b);
+        if same_edge {
+            best = Some(((start.x - goal.x).hypot(start.y - goal.y), Vec::new()));
         }
-        let last = via[via.len() - 1];
-        if (last.x - to.approach.x).hypot(last.y - to.approach.y) < AT_NODE_M {
-            via.pop();
+        let mut last_error = None;
+        for s in ends(&start) {
+            for t in ends(&goal) {
+                match g.shortest(&name(s), &name(t), &failed_names) {
+                    Ok(path) => {
+                        let len = dist(&start, s) + path.length_m + dist(&goal, t);
+                        if best.as_ref().is_none_or(|(b, _)| len < *b) {
+                            let nodes = path.via_points.iter().filter_map(|n| g.node(n));
+                            best = Some((len, nodes.collect()));
+                        }
+                    }
+                    Err(e) => last_error = Some(e),
+                }
+            }
         }
-        via.push(Via {
-            node: None,
-            x: to.approach.x,
-            y: to.approach.y,
-        });
-        if via.len() < 2 {
-            via.insert(
-                0,
+        let Some((_, nodes)) = best else {
+            return Err(last_error.map_or(TaskError::NoGraph, TaskError::NoPath));
+        };
+        let free = |x: f64, y: f64| Via { node: None, x, y };
+        let mut via = vec![free(from.x, from.y)];
+        let join_via = |j: &Join| match j.node() {
+            Some(n) => Via {
+                node: Some(n),
+                x: j.x,
+                y: j.y,
+            },
+            None => free(j.x, j.y),
+        };
+        push(&mut via, join_via(&start));
+        for n in nodes {
+            let (x, y) = at(n);
+            push(
+                &mut via,
                 Via {
-                    node: None,
-                    x: from.x,
-                    y: from.y,
+                    node: Some(n),
+                    x,
+                    y,
                 },
             );
+        }
+        push(&mut via, join_via(&goal));
+        let approach = free(to.approach.x, to.approach.y);
+        let last = via[via.len() - 1];
+        if via.len() > 1 && (last.x - approach.x).hypot(last.y - approach.y) < AT_NODE_M {
+            via.pop();
+        }
+        via.push(approach);
+        if via.len() < 2 {
+            via.insert(0, free(from.x, from.y));
         }
         via.truncate(shared::msg::MAX_VIA_POINTS);
         Ok(Step {
@@ -325,17 +387,11 @@ impl TaskPlanner {
                 lifted_h,
                 true,
             ),
-            self.travel(
-                pick.approach,
-                Some(pick.entry),
-                &drop,
-                &[],
-                p.carry_height_m,
-            )
-            .map(|mut s| {
-                s.loaded_after = true;
-                s
-            })?,
+            self.travel(pick.approach, None, &drop, &[], p.carry_height_m)
+                .map(|mut s| {
+                    s.loaded_after = true;
+                    s
+                })?,
             self.fork(StepKind::Lift, drop.approach, place_h, true),
             self.dock(StepKind::Place, drop.approach, drop.engaged, place_h, true),
             self.fork(StepKind::Lower, drop.engaged, set_down_h, false),
@@ -479,5 +535,78 @@ mod tests {
             )
             .unwrap_err();
         assert!(matches!(e, TaskError::NoPath(_)), "{e}");
+    }
+
+    /// One aisle v1 (0, 0) - v2 (10, 0) - v3 (10, 8), a station on the
+    /// aisle's side halfway between v1 and v2 (its approach 1 m off the aisle)
+    /// and one at the end of v2 - v3.
+    fn aisle() -> TaskPlanner {
+        let text = r#"
+name = "aisle"
+start = { name = "home", x_m = -2.0, y_m = 0.0, theta_rad = 0.0 }
+via_points = [
+  { name = "v1", x_m = 0.0, y_m = 0.0 }, { name = "v2", x_m = 10.0, y_m = 0.0 },
+  { name = "v3", x_m = 10.0, y_m = 8.0 },
+]
+edges = [["v1", "v2"], ["v2", "v3"]]
+stations = [
+  { name = "side", x_m = 6.0, y_m = 3.55, theta_rad = 1.5708 },
+  { name = "end", x_m = 13.55, y_m = 8.0, theta_rad = 0.0 },
+]
+pallets = [{ name = "P1", station = "side", tag_id = 4 }]
+"#;
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let src = shared::config::Source::from_text(Path::new("aisle.toml"), text);
+        let map: Map = src.parse(&[]).unwrap();
+        map.validate(&src).unwrap();
+        let cfg = VehicleConfig::load(&root.join("config/vehicle.toml")).unwrap();
+        TaskPlanner::new(map, &cfg).unwrap()
+    }
+
+    /// Before: the station joined the graph at its nearest via point (v2,
+    /// 4 m from the join against v1's 6 m), so the vehicle drove 4 m past
+    /// the station to v2 and 4 m back. After: it leaves the aisle where the
+    /// station is beside it, and leaves it again from there.
+    #[test]
+    fn a_station_between_two_via_points_joins_at_the_nearest_point_of_its_edge() {
+        let tp = aisle();
+        let side = tp.site("side").unwrap();
+        assert!((side.approach.x - 6.0).abs() < 1e-3 && (side.approach.y - 1.0).abs() < 1e-3);
+        let j = side.entry;
+        assert_eq!((j.node(), (j.a, j.b)), (None, (0, 1)), "{j:?}");
+        assert!((j.x - 6.0).abs() < 1e-3 && j.y.abs() < 1e-9, "{j:?}");
+        let home = Pose2::new(-2.0, 0.0, 0.0);
+        let s = tp.travel(home, None, &side, &[], 0.05).unwrap();
+        let xy: Vec<_> = s.via.iter().map(|v| (v.x, v.y)).collect();
+        assert!(
+            xy.iter().all(|p| p.0 < 6.0 + 1e-3),
+            "drove past the station: {xy:?}"
+        );
+        assert_eq!(s.via[1].node, Some(0), "{xy:?}");
+        // -2 -> 6 along the aisle, then 1 m to the approach.
+        assert!((s.length_m - 9.0).abs() < 1e-3, "{}", s.length_m);
+        // From the station on towards v3: straight to v2, not back by v1.
+        let end = tp.site("end").unwrap();
+        let s = tp.travel(side.approach, None, &end, &[], 0.05).unwrap();
+        let nodes: Vec<_> = s.via.iter().map(|v| v.node).collect();
+        assert_eq!(nodes, [None, None, Some(1), Some(2), None], "{:?}", s.via);
+        // 1 m onto the aisle, 4 m to v2, 8 m to v3, 1 m to the approach.
+        assert!((s.length_m - 14.0).abs() < 0.01, "{}", s.length_m);
+    }
+
+    #[test]
+    fn two_joins_on_one_edge_go_straight_along_it() {
+        let tp = aisle();
+        let side = tp.site("side").unwrap();
+        let s = tp
+            .travel(Pose2::new(3.0, 0.8, 0.0), None, &side, &[], 0.05)
+            .unwrap();
+        let xy: Vec<_> = s.via.iter().map(|v| (v.x, v.y)).collect();
+        assert_eq!(
+            s.via.iter().filter(|v| v.node.is_some()).count(),
+            0,
+            "{xy:?}"
+        );
+        assert!((s.length_m - (0.8 + 3.0 + 1.0)).abs() < 1e-3, "{xy:?}");
     }
 }
