@@ -564,7 +564,13 @@ pub fn payloads(u: &mut Unstructured) -> Result<()> {
         3 => one::<MotorCommand>(u, |c| {
             assert!(CommandMode::try_from(c.mode).is_ok());
         }),
-        4 => one::<SimTruth>(u, |_| {}),
+        4 => one::<SimTruth>(u, |t| {
+            assert!(
+                t.pallets()
+                    .iter()
+                    .all(|p| p.x_m.is_finite() && p.z_m.is_finite())
+            );
+        }),
         5 => one::<Pallet>(u, |_| {}),
         6 => one::<SupervisorStatus>(u, |s| {
             for r in s.rows() {

@@ -48,7 +48,16 @@ pub struct PalletSpec {
     pub name: String,
     pub station: String,
     pub tag_id: u32,
+    /// Where it stands off its station: `[x_m, y_m, theta_rad]` in the world
+    /// frame (a pallet left by a person; the camera measures where it is).
+    #[serde(default)]
+    pub offset: [f64; 3],
 }
+
+/// Farthest a pallet may stand off its station, m and rad: beyond it the
+/// camera at the approach pose would not have it in view.
+pub const MAX_OFFSET_M: f64 = 0.3;
+pub const MAX_OFFSET_RAD: f64 = 0.2;
 
 /// A closed polygon (walls are its edges).
 #[derive(Debug, Clone, Deserialize)]
@@ -315,6 +324,15 @@ impl Map {
                 return bad("reflectors", i, "", "", format!("coordinates {within}"));
             }
         }
+        if self.pallets.len() > crate::msg::MAX_PALLETS {
+            return bad(
+                "pallets",
+                crate::msg::MAX_PALLETS,
+                &self.pallets[crate::msg::MAX_PALLETS].name,
+                "",
+                format!("a map holds at most {} pallets", crate::msg::MAX_PALLETS),
+            );
+        }
         let (mut pallets, mut taken) = (HashSet::new(), HashSet::new());
         for (i, p) in self.pallets.iter().enumerate() {
             if p.name.is_empty() || !pallets.insert(p.name.as_str()) {
@@ -345,6 +363,21 @@ impl Map {
                     &p.name,
                     "station",
                     format!("station `{}` holds two pallets", p.station),
+                );
+            }
+            let [dx, dy, dth] = p.offset;
+            if !(num(dx, Within(-MAX_OFFSET_M, MAX_OFFSET_M))
+                && num(dy, Within(-MAX_OFFSET_M, MAX_OFFSET_M))
+                && num(dth, Within(-MAX_OFFSET_RAD, MAX_OFFSET_RAD)))
+            {
+                return bad(
+                    "pallets",
+                    i,
+                    &p.name,
+                    "offset",
+                    format!(
+                        "must be [x_m, y_m, theta_rad] within +-{MAX_OFFSET_M} m and +-{MAX_OFFSET_RAD} rad"
+                    ),
                 );
             }
             if p.tag_id >= TAG36H11_IDS {
@@ -448,6 +481,10 @@ moving = [{ name = "m", r_m = 0.3, waypoints = [[0.0, 0.0, 1.0], [2.0, 0.0, 3.0]
             "stations = [{ name = \"s\", x_m = 1.0, y_m = 1.0, theta_rad = 0.0 }]\npallets = [{ name = \"P\", station = \"s\", tag_id = 9999 }]\n",
         ));
         assert!(e.contains("pallets[0].tag_id"), "{e}");
+        let e = refused(&with(
+            "stations = [{ name = \"s\", x_m = 1.0, y_m = 1.0, theta_rad = 0.0 }]\npallets = [{ name = \"P\", station = \"s\", tag_id = 1, offset = [0.5, 0.0, 0.0] }]\n",
+        ));
+        assert!(e.contains("pallets[0].offset"), "{e}");
         let e = refused(&MAP.replace(r#"name = "b""#, r#"name = "a""#));
         assert!(e.contains("via_points[1].name"), "{e}");
         let e = refused(&MAP.replace(r#"["a", "b"]"#, r#"["a", "a"]"#));

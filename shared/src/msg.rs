@@ -231,19 +231,40 @@ pub struct SimTruth {
     pub collisions: u32,
     /// Closest distance from the vehicle outline to anything in the world.
     pub clearance_m: f64,
-    /// The first pallet of the map: its face's centre, engaging heading, height.
-    pub pallet_x_m: f64,
-    pub pallet_y_m: f64,
-    pub pallet_theta_rad: f64,
-    pub pallet_z_m: f64,
-    /// The pallet rides on the fork.
-    pub pallet_carried: bool,
-    /// The tines are in the pallet's pockets, within tolerance.
-    pub pallet_engaged: bool,
     /// Tines that struck a pallet outside its pockets (counted in `collisions` too).
     pub pallet_strikes: u32,
     /// Distance along the way driven since the start (signed: reversing counts back).
     pub odometer_m: f64,
+    /// The map's pallets, in its order (the first `pallet_count`; a map
+    /// holds at most [`MAX_PALLETS`]).
+    pub pallet_count: u32,
+    pub pallets: [PalletTruth; MAX_PALLETS],
+}
+
+/// Most pallets a map holds (the simulator's truth carries each).
+pub const MAX_PALLETS: usize = 16;
+
+/// One pallet of the simulator's truth.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("forkmesh::PalletTruth")]
+#[repr(C)]
+pub struct PalletTruth {
+    /// Its face's centre, engaging heading, the height of its base.
+    pub x_m: f64,
+    pub y_m: f64,
+    pub theta_rad: f64,
+    pub z_m: f64,
+    pub tag_id: u32,
+    /// It rides on the fork.
+    pub carried: bool,
+    /// The tines are in its pockets, within tolerance.
+    pub engaged: bool,
+}
+
+impl SimTruth {
+    pub fn pallets(&self) -> &[PalletTruth] {
+        &self.pallets[..(self.pallet_count as usize).min(MAX_PALLETS)]
+    }
 }
 
 /// Camera image size of sim/frame (the paper's webcam: 640 x 480 grey).

@@ -371,11 +371,17 @@ unsafe impl Validate for MotorCommand {
 
 unsafe impl Validate for SimTruth {
     unsafe fn check_bytes(p: *const u8) -> Result<(), Invalid> {
-        bools!(p, SimTruth: contact, pallet_carried, pallet_engaged)
+        bools!(p, SimTruth: contact)?;
+        // SAFETY: the pallets lie inside the payload at `p`.
+        unsafe { elements::<PalletTruth>(p, offset_of!(SimTruth, pallets), MAX_PALLETS, "pallets") }
     }
 
     fn check(&self) -> Result<(), Invalid> {
         bits("plc_status", self.plc_status.into(), 0xff)?;
+        let n = capacity("pallet_count", self.pallet_count as usize, MAX_PALLETS)?;
+        for (i, p) in self.pallets[..n].iter().enumerate() {
+            p.check().map_err(|e| e.within("pallets", i))?;
+        }
         distance("clearance_m", self.clearance_m)?;
         all_finite(&[
             ("sim_time_s", self.sim_time_s),
@@ -387,11 +393,22 @@ unsafe impl Validate for SimTruth {
             ("fork_m", self.fork_m),
             ("plc_setpoint_v_mps", self.plc_setpoint_v_mps),
             ("plc_setpoint_steer_rad", self.plc_setpoint_steer_rad),
-            ("pallet_x_m", self.pallet_x_m),
-            ("pallet_y_m", self.pallet_y_m),
-            ("pallet_theta_rad", self.pallet_theta_rad),
-            ("pallet_z_m", self.pallet_z_m),
             ("odometer_m", self.odometer_m),
+        ])
+    }
+}
+
+unsafe impl Validate for PalletTruth {
+    unsafe fn check_bytes(p: *const u8) -> Result<(), Invalid> {
+        bools!(p, PalletTruth: carried, engaged)
+    }
+
+    fn check(&self) -> Result<(), Invalid> {
+        all_finite(&[
+            ("x_m", self.x_m),
+            ("y_m", self.y_m),
+            ("theta_rad", self.theta_rad),
+            ("z_m", self.z_m),
         ])
     }
 }

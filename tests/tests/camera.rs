@@ -46,12 +46,13 @@ fn the_pallet_seen_on_simulated_frames_matches_the_truth() {
         t.logs()
     );
     let (mut worst_pos, mut worst_th, mut ages) = (0.0f64, 0.0f64, Vec::new());
+    let tr = tr.pallets()[0];
     for p in &seen {
         assert_eq!(p.tag_id, 1);
         assert!(p.frame_stamp_ns > 0 && p.frame_stamp_ns < p.stamp_ns);
-        worst_pos = worst_pos.max((p.x_m - tr.pallet_x_m).hypot(p.y_m - tr.pallet_y_m));
-        worst_th = worst_th.max(wrap(p.theta_rad - tr.pallet_theta_rad).abs());
-        assert!((p.z_m - tr.pallet_z_m).abs() < 0.02, "{p:?}");
+        worst_pos = worst_pos.max((p.x_m - tr.x_m).hypot(p.y_m - tr.y_m));
+        worst_th = worst_th.max(wrap(p.theta_rad - tr.theta_rad).abs());
+        assert!((p.z_m - tr.z_m).abs() < 0.02, "{p:?}");
         ages.push((p.stamp_ns - p.frame_stamp_ns) as f64 * 1e-6);
     }
     ages.sort_by(f64::total_cmp);

@@ -341,14 +341,18 @@ impl Sim {
             clearance_m: s.contact.clearance_m,
             ..Default::default()
         };
-        if let Some(p) = s.pallets.items.first() {
-            truth.pallet_x_m = p.pose.x_m;
-            truth.pallet_y_m = p.pose.y_m;
-            truth.pallet_theta_rad = p.pose.theta_rad;
-            truth.pallet_z_m = p.pose.z_m;
-            truth.pallet_carried = p.carried();
-            truth.pallet_engaged = p.engaged();
+        for (slot, p) in truth.pallets.iter_mut().zip(&s.pallets.items) {
+            *slot = shared::msg::PalletTruth {
+                x_m: p.pose.x_m,
+                y_m: p.pose.y_m,
+                theta_rad: p.pose.theta_rad,
+                z_m: p.pose.z_m,
+                tag_id: p.tag_id,
+                carried: p.carried(),
+                engaged: p.engaged(),
+            };
         }
+        truth.pallet_count = s.pallets.items.len().min(shared::msg::MAX_PALLETS) as u32;
         truth.pallet_strikes = s.pallet_strikes;
         truth
     }

@@ -242,15 +242,17 @@ impl Pallets {
         }
     }
 
-    /// The map's pallets on their stations (in the map's order); every station
-    /// is a support.
+    /// The map's pallets on their stations (in the map's order), each moved
+    /// by its offset (as a pallet left by a person stands); every station is
+    /// a support.
     pub fn from_map(map: &Map, fork: Fork) -> Self {
         let items = map
             .pallets
             .iter()
             .filter_map(|p| {
                 let s = map.station(&p.station)?;
-                let pose = PalletPose::new(s.x_m, s.y_m, s.theta_rad, s.z_m);
+                let [dx, dy, dth] = p.offset;
+                let pose = PalletPose::new(s.x_m + dx, s.y_m + dy, s.theta_rad + dth, s.z_m);
                 Some(Pallet::new(&p.name, p.tag_id, pose))
             })
             .collect();

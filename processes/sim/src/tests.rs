@@ -126,10 +126,13 @@ fn a_pallet_engaged_and_lifted_is_carried_and_the_load_sensor_sees_it() {
         sim.step(4.0 + k as f64 * DT, DT, false);
     }
     let truth = sim.truth(1);
-    assert!(truth.pallet_carried && truth.pallet_engaged, "{truth:?}");
+    assert!(
+        truth.pallets()[0].carried && truth.pallets()[0].engaged,
+        "{truth:?}"
+    );
     assert_eq!(truth.pallet_strikes, 0);
-    assert!((truth.pallet_z_m - (truth.fork_m + 0.05 - 0.122)).abs() < 1e-9);
-    assert!(truth.pallet_z_m > 0.05);
+    assert!((truth.pallets()[0].z_m - (truth.fork_m + 0.05 - 0.122)).abs() < 1e-9);
+    assert!(truth.pallets()[0].z_m > 0.05);
     // The PLC reports the load at its next cycle.
     sim.step(6.0, DT, true);
     assert!(sim.truth(2).plc_status & plc_status::LOAD != 0);
@@ -153,10 +156,36 @@ fn tines_below_the_pockets_strike_stop_the_vehicle_and_latch_the_bumper() {
         tips <= 8.05 && tips > 8.0,
         "stopped at the face: tips at {tips}"
     );
-    assert!(!truth.pallet_carried && truth.pallet_x_m == 8.0);
+    assert!(!truth.pallets()[0].carried && truth.pallets()[0].x_m == 8.0);
     // The strike was one step's contact: the PLC still latches it.
     sim.step(4.0, DT, true);
     let s = sim.lock();
     assert!(s.plc_out.status & plc_status::BUMPER_FRONT != 0);
     assert!(!s.plc_out.motors_enabled);
+}
+
+/// Before: the truth carried the map's first pallet only, always on its
+/// station. After: every pallet, with its tag, where its offset puts it.
+#[test]
+fn the_truth_carries_every_pallet_where_it_stands() {
+    let text = MAP.replace(
+        "stations = [{ name = \"pick\", x_m = 8.0, y_m = 2.0, theta_rad = 0.0 }]\npallets = [{ name = \"P1\", station = \"pick\", tag_id = 1 }]",
+        "stations = [\n  { name = \"pick\", x_m = 8.0, y_m = 2.0, theta_rad = 0.0 },\n  { name = \"rack\", x_m = 10.0, y_m = 3.0, theta_rad = 1.5708, z_m = 0.8 },\n]\npallets = [\n  { name = \"P1\", station = \"pick\", tag_id = 1 },\n  { name = \"P2\", station = \"rack\", tag_id = 9, offset = [0.1, -0.05, 0.03] },\n]",
+    );
+    assert_ne!(text, MAP);
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
+    let cfg = VehicleConfig::load(&file).unwrap();
+    let src = Source::from_text(Path::new("t"), &text);
+    let map: Map = src.parse(&[]).unwrap();
+    map.validate(&src).unwrap();
+    let truth = Sim::new(cfg, map).truth(1);
+    let p = truth.pallets();
+    assert_eq!(p.len(), 2, "{truth:?}");
+    assert_eq!((p[0].tag_id, p[0].x_m, p[0].y_m), (1, 8.0, 2.0));
+    assert_eq!(
+        (p[1].tag_id, p[1].x_m, p[1].y_m, p[1].z_m),
+        (9, 10.1, 2.95, 0.8)
+    );
+    assert!((p[1].theta_rad - 1.6008).abs() < 1e-9);
+    shared::validate::Validate::check(&truth).unwrap();
 }

@@ -48,7 +48,8 @@ fn every_bool_byte_of_every_payload_is_checked() {
     case::<Scan>("Scan", 0);
     case::<VehicleState>("VehicleState", 0);
     case::<MotorCommand>("MotorCommand", 0);
-    case::<SimTruth>("SimTruth", 0);
+    case::<PalletTruth>("PalletTruth", 0);
+    case::<SimTruth>("SimTruth", MAX_PALLETS * bools_in_source("PalletTruth"));
     // A frame (300 KB, no bools) is not scanned byte by byte.
     assert_eq!(bools_in_source("Frame"), 0);
     case::<Pallet>("Pallet", 0);
