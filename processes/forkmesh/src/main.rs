@@ -62,6 +62,18 @@ enum Command {
     },
     /// Remove what a killed mesh left behind: dead nodes' resources, stale files.
     Clean,
+    /// Benchmarks of the whole mesh.
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchWhat {
+    /// Run a mission N times (`up --sim --mission`, each in its own domain)
+    /// and report min / median / max of its figures: a table and JSON.
+    Mission(mission::bench::BenchArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -104,6 +116,9 @@ fn main() {
         Some(Command::Resume) => operator::press(operator::Button::Resume),
         Some(Command::Watch(args)) => watch::watch(args),
         Some(Command::Clean) => clean(),
+        Some(Command::Bench {
+            what: BenchWhat::Mission(args),
+        }) => mission::bench::run(args),
         Some(Command::Simulate(args)) => {
             action::offline::simulate(&args).map(|summary| println!("{summary}"))
         }

@@ -7,6 +7,7 @@
 //! mesh and writes the JSON summary and the SVG picture. It fails (exit 1)
 //! unless every task was done.
 
+pub mod bench;
 mod summary;
 mod svg;
 
@@ -66,6 +67,11 @@ pub fn run(args: UpArgs) -> Result<()> {
 
     let started = Instant::now();
     let mut recorder = Recorder::new();
+    recorder.limits = Some(summary::Limits {
+        v_max_mps: cfg.limits.v_max_mps,
+        v_dock_mps: cfg.mission.v_dock_mps,
+        accel_mps2: cfg.limits.accel_max_mps2,
+    });
     let stop = Arc::new(AtomicBool::new(false));
     // Our subscribers exist before the supervisor starts a child, so no
     // transition and no plan goes by unseen.
@@ -515,10 +521,12 @@ fn report(s: &Summary, json: &Path, svg: &Path) -> String {
     row(
         "mission time",
         format!(
-            "{} (lower bound {:.1} s, ratio {}), run {:.1} s",
+            "{} (lower bound {:.1} s, ratio {}; with acceleration and docking {}, ratio {}), run {:.1} s",
             opt(s.mission_time_s, "s", 1),
             s.lower_bound_time_s,
             s.time_ratio.map_or("-".into(), |r| format!("{r:.2}")),
+            opt(s.kinematic_bound_time_s, "s", 1),
+            s.kinematic_ratio.map_or("-".into(), |r| format!("{r:.2}")),
             s.wall_time_s
         ),
     );
@@ -529,25 +537,47 @@ fn report(s: &Summary, json: &Path, svg: &Path) -> String {
             s.path_length_m, s.driven_length_m
         ),
     );
+    let clearance = |c: &Option<summary::Clearance>| {
+        c.map_or("-".to_string(), |c| {
+            format!("{:.3} m at ({:.2}, {:.2}) {}", c.m, c.x_m, c.y_m, c.state)
+        })
+    };
     row(
         "collisions",
         format!(
             "{} (pallet strikes {}), min clearance {}",
             s.collisions,
             s.pallet_strikes,
-            opt(s.min_clearance_m, "m", 3)
+            clearance(&s.min_clearance)
         ),
     );
     row(
-        "pallet",
+        "clearance",
         format!(
-            "{} off station `{}`, heading {}, height {}",
-            opt(s.pallet_position_error_m, "m", 3),
-            s.pallet_destination.as_deref().unwrap_or("-"),
-            opt(s.pallet_heading_error_rad, "rad", 3),
-            opt(s.pallet_height_error_m, "m", 3)
+            "travelling {}, docking {}",
+            clearance(&s.min_clearance_travelling),
+            clearance(&s.min_clearance_docking)
         ),
     );
+    for t in &s.tasks {
+        row(
+            &format!("task {}", t.task_id),
+            format!(
+                "{} {} -> {}: {}, {} off `{}`, heading {}, height {}, engagements {} ({} missed), {}",
+                t.pallet,
+                t.from,
+                t.to,
+                if t.completed { "done" } else { "not done" },
+                opt(t.position_error_m, "m", 3),
+                t.to,
+                opt(t.heading_error_rad, "rad", 4),
+                opt(t.height_error_m, "m", 3),
+                t.engage_attempts,
+                t.missed_engagements,
+                opt(t.time_s, "s", 1)
+            ),
+        );
+    }
     row(
         "replans",
         format!(

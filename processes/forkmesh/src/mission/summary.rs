@@ -8,7 +8,8 @@ use shared::config::Mission;
 use shared::geometry::wrap;
 use shared::map::Map;
 use shared::msg::{
-    self, Plan, PlanStatus, SeqState, SequencerState, SimTruth, StepKind, VehicleState,
+    self, MAX_PALLETS, PalletTruth, Plan, PlanStatus, SeqState, SequencerState, SimTruth, StepKind,
+    VehicleState,
 };
 
 /// How the run ended.
@@ -84,6 +85,55 @@ struct FirstPlan {
     task_id: u32,
     path_length_m: f64,
     lower_bound_s: f64,
+    kinematic_bound_s: Option<f64>,
+}
+
+/// The limits the second bound ([`kinematic_bound_s`]) is computed with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    pub v_max_mps: f64,
+    /// Engage, place and retreat are driven at this speed (mission.v_dock_mps).
+    pub v_dock_mps: f64,
+    pub accel_mps2: f64,
+}
+
+/// Time to drive `length_m` from rest to rest at most `v` and `a`: the
+/// trapezoid (a triangle when the step is too short to reach `v`).
+pub fn rest_to_rest_s(length_m: f64, v: f64, a: f64) -> f64 {
+    if !(length_m > 0.0 && v > 0.0 && a > 0.0) {
+        return 0.0;
+    }
+    if length_m >= v * v / a {
+        length_m / v + v / a
+    } else {
+        2.0 * (length_m / a).sqrt()
+    }
+}
+
+/// The second bound of a plan: the fork's travel as in the plan's lower
+/// bound (its `lower_bound_s` less `path_length_m / v_max`), and each motion
+/// step from rest to rest with the acceleration limit, travel at v_max and
+/// docking (engage, place, retreat) at v_dock. The plan's steps each end at
+/// rest (the camera measures, the fork moves, the direction reverses), so
+/// this time cannot be saved. Turning is not added: a turn taken at speed on
+/// the truck's radius costs no time over the planned length.
+pub fn kinematic_bound_s(p: &Plan, l: &Limits) -> Option<f64> {
+    if !(l.v_max_mps > 0.0 && p.lower_bound_s.is_finite()) {
+        return None;
+    }
+    let fork_s = (p.lower_bound_s - p.path_length_m / l.v_max_mps).max(0.0);
+    let motion: f64 = p
+        .steps()
+        .iter()
+        .map(|s| match StepKind::from_u8(s.kind) {
+            StepKind::Travel => rest_to_rest_s(s.length_m, l.v_max_mps, l.accel_mps2),
+            StepKind::Engage | StepKind::Place | StepKind::Retreat => {
+                rest_to_rest_s(s.length_m, l.v_dock_mps.min(l.v_max_mps), l.accel_mps2)
+            }
+            _ => 0.0,
+        })
+        .sum();
+    Some(fork_s + motion)
 }
 
 /// A restart, from the supervisor's death history.
@@ -143,17 +193,30 @@ pub struct Summary {
     pub lower_bound_time_s: f64,
     /// mission_time_s / lower_bound_time_s.
     pub time_ratio: Option<f64>,
+    /// The second bound ([`kinematic_bound_s`]) of each task's first plan,
+    /// summed, and mission_time_s over it.
+    pub kinematic_bound_time_s: Option<f64>,
+    pub kinematic_ratio: Option<f64>,
     pub collisions: u32,
     pub pallet_strikes: u32,
     pub min_clearance_m: Option<f64>,
+    /// The closest approach, where and in which state; and the closest
+    /// while travelling and while docking ([`Phase`]).
+    pub min_clearance: Option<Clearance>,
+    pub min_clearance_travelling: Option<Clearance>,
+    pub min_clearance_docking: Option<Clearance>,
+    /// The first task's pallet, at the start and at the end of the run (the picture's).
     pub pallet_start: Option<Pose>,
     pub pallet_final: Option<Pose>,
-    /// The last task's destination station.
+    /// Of the tasks, the one whose pallet ended farthest from its
+    /// destination: that destination and the pallet's errors against it.
     pub pallet_destination: Option<String>,
-    /// The pallet's final face pose against that station's.
     pub pallet_position_error_m: Option<f64>,
     pub pallet_heading_error_rad: Option<f64>,
     pub pallet_height_error_m: Option<f64>,
+    /// Each task: its pallet, where that ended against its destination, its
+    /// engagements and its time.
+    pub tasks: Vec<TaskSummary>,
     pub fsm_trace: Vec<TraceEntry>,
     pub replans: u32,
     pub engage_attempts: u32,
@@ -161,6 +224,76 @@ pub struct Summary {
     pub restarts: Vec<Restart>,
     pub sensors: SensorPeriods,
     pub host: Host,
+}
+
+/// Where the vehicle was in a task: travelling (path tracking, avoidance,
+/// turning, configuration control to an approach pose, planning, idle) or
+/// docking (measuring, engaging, lifting, lowering, retreating, placing).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Phase {
+    Travelling,
+    Docking,
+}
+
+impl Phase {
+    pub fn of(s: SeqState) -> Self {
+        use SeqState::*;
+        match s {
+            Measuring | Engaging | ForkUp | ForkDown | Retreating | Placing => Phase::Docking,
+            _ => Phase::Travelling,
+        }
+    }
+}
+
+/// A clearance with where the vehicle (O_b) was and what it was doing.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Clearance {
+    pub m: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub state: &'static str,
+    pub phase: Phase,
+    /// Since the runner started (the truth's simulated time).
+    pub sim_time_s: f64,
+}
+
+/// One task of the mission.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TaskSummary {
+    pub task_id: u32,
+    pub pallet: String,
+    pub from: String,
+    pub to: String,
+    pub completed: bool,
+    /// From its first active plan to the next task's (or the mission's end).
+    pub time_s: Option<f64>,
+    /// The pallet where the task ended it (face centre, heading) and its height.
+    pub pallet_final: Option<Pose>,
+    pub pallet_z_m: Option<f64>,
+    /// Against the destination station's pose and level.
+    pub position_error_m: Option<f64>,
+    pub heading_error_rad: Option<f64>,
+    pub height_error_m: Option<f64>,
+    pub engage_attempts: u32,
+    pub missed_engagements: u32,
+}
+
+/// A task as the recorder follows it.
+#[derive(Debug, Clone)]
+struct TaskRecord {
+    task_id: u32,
+    pallet: String,
+    from: String,
+    to: String,
+    start_s: f64,
+    end_s: Option<f64>,
+    /// The sequencer counts attempts per task (from 0 at each new task).
+    engage_attempts: u32,
+    /// Its count of misses is the mission's: the largest seen in this task.
+    missed_max: u32,
+    /// Every pallet's truth when the task ended (else the last seen).
+    pallets_at_end: Option<[PalletTruth; MAX_PALLETS]>,
 }
 
 /// A driven point is kept when the vehicle moved this far since the last one
@@ -172,6 +305,8 @@ const JUMP_M: f64 = 2.0;
 
 #[derive(Default)]
 pub struct Recorder {
+    /// For the second bound; without them it is not computed.
+    pub limits: Option<Limits>,
     first_plans: Vec<FirstPlan>,
     pub paths: Vec<PlannedPath>,
     plan: Option<Plan>,
@@ -185,7 +320,11 @@ pub struct Recorder {
     collisions: u32,
     strikes: u32,
     driven_m: f64,
-    min_clearance_m: Option<f64>,
+    min_clearance: Option<Clearance>,
+    min_travelling: Option<Clearance>,
+    min_docking: Option<Clearance>,
+    tasks: Vec<TaskRecord>,
+    tasks_done: u32,
     pub driven: Vec<DrivenPoint>,
     vehicle: Option<VehicleState>,
 }
@@ -209,12 +348,14 @@ impl Recorder {
         if status == PlanStatus::Done && p.tasks_total > 0 && p.tasks_done == p.tasks_total {
             self.done_at_s.get_or_insert(t_s);
         }
+        self.follow_tasks(p, status, t_s);
         if p.task_id > 0 && p.step_count > 0 {
             if !self.first_plans.iter().any(|f| f.task_id == p.task_id) {
                 self.first_plans.push(FirstPlan {
                     task_id: p.task_id,
                     path_length_m: p.path_length_m,
                     lower_bound_s: p.lower_bound_s,
+                    kinematic_bound_s: self.limits.and_then(|l| kinematic_bound_s(p, &l)),
                 });
             }
             let seen = self
@@ -228,7 +369,55 @@ impl Recorder {
         self.plan = Some(*p);
     }
 
+    /// A new task id begins a task and ends the one before; the mission's
+    /// end (done, failed, cancelled) ends the last one. A task is completed
+    /// once the plan's count of tasks done passes it.
+    fn follow_tasks(&mut self, p: &Plan, status: PlanStatus, t_s: f64) {
+        let pallets = self.truth.map(|t| t.pallets);
+        let close = |r: &mut TaskRecord| {
+            if r.end_s.is_none() {
+                r.end_s = Some(t_s);
+                r.pallets_at_end = pallets;
+            }
+        };
+        if status == PlanStatus::Active
+            && p.task_id > 0
+            && !self.tasks.iter().any(|r| r.task_id == p.task_id)
+        {
+            if let Some(last) = self.tasks.last_mut() {
+                close(last);
+            }
+            self.tasks.push(TaskRecord {
+                task_id: p.task_id,
+                pallet: msg::text(&p.pallet).to_string(),
+                from: msg::text(&p.from).to_string(),
+                to: msg::text(&p.to).to_string(),
+                start_s: t_s,
+                end_s: None,
+                engage_attempts: 0,
+                missed_max: 0,
+                pallets_at_end: None,
+            });
+        }
+        if matches!(
+            status,
+            PlanStatus::Done | PlanStatus::Failed | PlanStatus::Cancelled
+        ) && let Some(last) = self.tasks.last_mut()
+        {
+            close(last);
+        }
+        self.tasks_done = self.tasks_done.max(p.tasks_done);
+    }
+
     pub fn sequencer(&mut self, s: &SequencerState, t_s: f64) {
+        if let Some(r) = self
+            .tasks
+            .iter_mut()
+            .find(|r| r.task_id == s.task_id && r.end_s.is_none())
+        {
+            r.engage_attempts = r.engage_attempts.max(s.engage_attempts);
+            r.missed_max = r.missed_max.max(s.missed_engagements);
+        }
         if self.transitions != Some(s.transitions) {
             // More than one transition since the last sample (or any before
             // the first one seen): the state before the last one shows as
@@ -271,11 +460,27 @@ impl Recorder {
         } else {
             self.first_truth = Some(*t);
         }
-        if t.clearance_m.is_finite() {
-            let m = self.min_clearance_m.get_or_insert(t.clearance_m);
-            *m = m.min(t.clearance_m);
-        }
         let state = self.seq_state();
+        if t.clearance_m.is_finite() {
+            let here = Clearance {
+                m: t.clearance_m,
+                x_m: t.x_m,
+                y_m: t.y_m,
+                state: state.label(),
+                phase: Phase::of(state),
+                sim_time_s: t.sim_time_s,
+            };
+            let lower = |slot: &mut Option<Clearance>| {
+                if slot.is_none_or(|c| here.m < c.m) {
+                    *slot = Some(here);
+                }
+            };
+            lower(&mut self.min_clearance);
+            lower(match here.phase {
+                Phase::Travelling => &mut self.min_travelling,
+                Phase::Docking => &mut self.min_docking,
+            });
+        }
         let keep = self.driven.last().is_none_or(|p| {
             p.state != state || (t.x_m - p.x_m).hypot(t.y_m - p.y_m) >= KEEP_EVERY_M
         });
@@ -314,12 +519,60 @@ impl Recorder {
         self.collisions
     }
 
+    /// The first pallet at the start of the run.
     pub fn pallet_start(&self) -> Option<Pose> {
-        self.first_truth.as_ref().map(pallet_pose)
+        self.first_truth
+            .as_ref()
+            .and_then(|t| t.pallets().first())
+            .map(pallet_pose)
     }
 
+    /// The first pallet at the end of the run.
     pub fn pallet_final(&self) -> Option<Pose> {
-        self.truth.as_ref().map(pallet_pose)
+        self.truth
+            .as_ref()
+            .and_then(|t| t.pallets().first())
+            .map(pallet_pose)
+    }
+
+    /// Each task against the map: its pallet (by its place in the map's
+    /// list, which is the truth's order) against its destination station.
+    fn task_summaries(&self, map: &Map) -> Vec<TaskSummary> {
+        let mut missed_before = 0;
+        self.tasks
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let index = map.pallets.iter().position(|p| p.name == r.pallet);
+                let pallets = r.pallets_at_end.or(self.truth.map(|t| t.pallets));
+                let count = self.truth.map_or(0, |t| t.pallets().len());
+                let pallet = index
+                    .filter(|&i| i < count)
+                    .zip(pallets)
+                    .map(|(i, all)| all[i]);
+                let station = map.station(&r.to);
+                let errors = pallet.zip(station).map(|(p, s)| {
+                    pallet_error(pallet_pose(&p), [s.x_m, s.y_m, s.theta_rad], p.z_m - s.z_m)
+                });
+                let missed = r.missed_max.saturating_sub(missed_before);
+                missed_before = missed_before.max(r.missed_max);
+                TaskSummary {
+                    task_id: r.task_id,
+                    pallet: r.pallet.clone(),
+                    from: r.from.clone(),
+                    to: r.to.clone(),
+                    completed: (k as u32) < self.tasks_done,
+                    time_s: r.end_s.map(|e| e - r.start_s),
+                    pallet_final: pallet.as_ref().map(pallet_pose),
+                    pallet_z_m: pallet.map(|p| p.z_m),
+                    position_error_m: errors.map(|e| e.0),
+                    heading_error_rad: errors.map(|e| e.1),
+                    height_error_m: errors.map(|e| e.2),
+                    engage_attempts: r.engage_attempts,
+                    missed_engagements: missed,
+                }
+            })
+            .collect()
     }
 
     /// Has the mission ended by itself (done, or failed)?
@@ -357,14 +610,14 @@ impl Recorder {
         let path_length_m = self.first_plans.iter().map(|f| f.path_length_m).sum();
         let lower_bound_time_s = self.first_plans.iter().map(|f| f.lower_bound_s).sum();
         let mission_time_s = self.active_since_s.zip(self.done_at_s).map(|(a, d)| d - a);
-        let destination = mission
-            .tasks
-            .last()
-            .and_then(|t| map.station(&t.to))
-            .map(|s| ([s.x_m, s.y_m, s.theta_rad], s.z_m));
-        let placed = destination
-            .zip(self.truth.as_ref())
-            .map(|((goal, z), t)| pallet_error(pallet_pose(t), goal, t.pallet_z_m - z));
+        let kinematic_bound_time_s: Option<f64> =
+            self.first_plans.iter().map(|f| f.kinematic_bound_s).sum();
+        let tasks = self.task_summaries(map);
+        let worst = tasks
+            .iter()
+            .filter_map(|t| t.position_error_m.map(|e| (e, t)))
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, t)| t);
         let plan = self.plan.as_ref();
         let state = self.state.as_ref();
         Summary {
@@ -379,19 +632,27 @@ impl Recorder {
             driven_length_m: self.driven_m,
             lower_bound_time_s,
             time_ratio: mission_time_s.and_then(|t| ratio(t, lower_bound_time_s)),
+            kinematic_bound_time_s,
+            kinematic_ratio: mission_time_s
+                .zip(kinematic_bound_time_s)
+                .and_then(|(t, b)| ratio(t, b)),
             collisions: self.collisions,
             pallet_strikes: self.strikes,
-            min_clearance_m: self.min_clearance_m,
+            min_clearance_m: self.min_clearance.map(|c| c.m),
+            min_clearance: self.min_clearance,
+            min_clearance_travelling: self.min_travelling,
+            min_clearance_docking: self.min_docking,
             pallet_start: self.pallet_start(),
             pallet_final: self.pallet_final(),
-            pallet_destination: mission.tasks.last().map(|t| t.to.clone()),
-            pallet_position_error_m: placed.map(|e| e.0),
-            pallet_heading_error_rad: placed.map(|e| e.1),
-            pallet_height_error_m: placed.map(|e| e.2),
+            pallet_destination: worst.map(|t| t.to.clone()),
+            pallet_position_error_m: worst.and_then(|t| t.position_error_m),
+            pallet_heading_error_rad: worst.and_then(|t| t.heading_error_rad),
+            pallet_height_error_m: worst.and_then(|t| t.height_error_m),
             fsm_trace: self.trace.clone(),
             replans: plan.map_or(0, |p| p.replans),
-            engage_attempts: state.map_or(0, |s| s.engage_attempts),
+            engage_attempts: tasks.iter().map(|t| t.engage_attempts).sum(),
             missed_engagements: state.map_or(0, |s| s.missed_engagements),
+            tasks,
             restarts: run.restarts,
             sensors: run.sensors,
             host: run.host,
@@ -399,8 +660,8 @@ impl Recorder {
     }
 }
 
-fn pallet_pose(t: &SimTruth) -> Pose {
-    [t.pallet_x_m, t.pallet_y_m, t.pallet_theta_rad]
+fn pallet_pose(p: &PalletTruth) -> Pose {
+    [p.x_m, p.y_m, p.theta_rad]
 }
 
 /// (position, |heading|, height) error of a pallet's face pose against a
@@ -537,6 +798,31 @@ mod tests {
     }
 
     #[test]
+    fn the_second_bound_adds_acceleration_and_docking_speed() {
+        // 0.8 m/s, 0.6 m/s2: 0.8^2 / 0.6 = 1.07 m to reach v and stop again.
+        assert!((rest_to_rest_s(8.0, 0.8, 0.6) - (10.0 + 0.8 / 0.6)).abs() < 1e-12);
+        assert!((rest_to_rest_s(0.6, 0.8, 0.6) - 2.0).abs() < 1e-12);
+        assert_eq!(rest_to_rest_s(0.0, 0.8, 0.6), 0.0);
+        let mut p = plan(1, 1, PlanStatus::Active, 0.0, 0.0);
+        p.step_count = 3;
+        p.steps[0].length_m = 8.0;
+        p.steps[1].kind = StepKind::Engage as u8;
+        p.steps[1].length_m = 2.4;
+        p.steps[2].kind = StepKind::Lift as u8;
+        p.path_length_m = 10.4;
+        // The plan's own bound: 10.4 m at 0.8 m/s and 4 s of fork travel.
+        p.lower_bound_s = 13.0 + 4.0;
+        let l = Limits {
+            v_max_mps: 0.8,
+            v_dock_mps: 0.4,
+            accel_mps2: 0.6,
+        };
+        let want = 4.0 + (10.0 + 0.8 / 0.6) + (6.0 + 0.4 / 0.6);
+        assert!((kinematic_bound_s(&p, &l).unwrap() - want).abs() < 1e-9);
+        assert!(kinematic_bound_s(&p, &l).unwrap() > p.lower_bound_s);
+    }
+
+    #[test]
     fn time_ratio_needs_a_positive_bound() {
         assert_eq!(ratio(150.0, 100.0), Some(1.5));
         assert_eq!(ratio(150.0, 0.0), None);
@@ -598,9 +884,122 @@ mod tests {
         assert_eq!(s.min_clearance_m, Some(0.4));
         assert!(!s.completed);
         assert_eq!(s.mission_time_s, None);
-        // The pallet (at the origin in these samples) against station `drop`.
-        assert!((s.pallet_position_error_m.unwrap() - 5.0).abs() < 1e-12);
-        assert_eq!(s.pallet_height_error_m, Some(-0.4));
+        // No task ran: no pallet is measured against anything.
+        assert_eq!(s.pallet_position_error_m, None);
+        assert!(s.tasks.is_empty());
+        let c = s.min_clearance.unwrap();
+        assert_eq!(
+            (c.m, c.x_m, c.state, c.phase),
+            (0.4, 1.0, "idle", Phase::Travelling)
+        );
+    }
+
+    fn task_plan(task_id: u32, pallet: &str, from: &str, to: &str, done: u32) -> Plan {
+        let mut p = plan(task_id, 1, PlanStatus::Active, 10.0, 8.0);
+        p.tasks_total = 2;
+        p.tasks_done = done;
+        p.pallet = msg::name(pallet);
+        p.from = msg::name(from);
+        p.to = msg::name(to);
+        p
+    }
+
+    fn pallets(at: &[(f64, f64, f64, f64)]) -> SimTruth {
+        let mut t = truth(0.0, 0, 1.0);
+        t.pallet_count = at.len() as u32;
+        for (slot, &(x, y, th, z)) in t.pallets.iter_mut().zip(at) {
+            *slot = PalletTruth {
+                x_m: x,
+                y_m: y,
+                theta_rad: th,
+                z_m: z,
+                ..Default::default()
+            };
+        }
+        t
+    }
+
+    /// Before: the summary measured the map's first pallet against the last
+    /// task's destination ("22.161 m off station `outbound`" for a pallet
+    /// that was placed well) and took the engagements of the last task for
+    /// the mission's (the sequencer counts them per task). After: each task
+    /// its own pallet against its own destination, its own engagements and
+    /// time; the mission's engagements their sum.
+    #[test]
+    fn each_task_is_summarised_with_its_own_pallet_and_destination() {
+        let mut r = Recorder::new();
+        // P1 (first in the map) a -> drop; P2 drop2 -> a after it.
+        r.truth(&pallets(&[(9.0, 3.0, 0.0, 0.0), (4.0, 5.0, 0.0, 0.8)]));
+        r.plan(&task_plan(1, "P1", "a", "drop", 0), 1.0);
+        let mut s1 = seq(1, SeqState::Engaging, SeqState::Measuring, "");
+        s1.task_id = 1;
+        s1.engage_attempts = 1;
+        r.sequencer(&s1, 5.0);
+        // P1 placed on `drop` 3 mm and 0.002 rad off, 0.4 m up.
+        r.truth(&pallets(&[(3.003, 4.0, 1.5728, 0.4), (4.0, 5.0, 0.0, 0.8)]));
+        r.plan(&task_plan(2, "P2", "drop2", "a", 1), 50.0);
+        let mut s2 = seq(2, SeqState::Engaging, SeqState::Measuring, "");
+        s2.task_id = 2;
+        s2.engage_attempts = 2;
+        s2.missed_engagements = 1;
+        r.sequencer(&s2, 60.0);
+        r.truth(&pallets(&[
+            (3.003, 4.0, 1.5728, 0.4),
+            (9.0, 3.01, 0.0, 0.0),
+        ]));
+        let mut done = task_plan(2, "P2", "drop2", "a", 2);
+        done.status = PlanStatus::Done as u8;
+        r.plan(&done, 130.0);
+        let s = r.summary(&mission(), &map(), run(End::Completed));
+        assert_eq!(s.tasks.len(), 2);
+        let (t1, t2) = (&s.tasks[0], &s.tasks[1]);
+        assert_eq!((t1.pallet.as_str(), t1.to.as_str()), ("P1", "drop"));
+        assert!(
+            (t1.position_error_m.unwrap() - 0.003).abs() < 1e-9,
+            "{t1:?}"
+        );
+        assert!(
+            (t1.heading_error_rad.unwrap() - 0.002).abs() < 1e-3,
+            "{t1:?}"
+        );
+        assert!(t1.height_error_m.unwrap().abs() < 1e-9, "{t1:?}");
+        assert_eq!((t1.engage_attempts, t1.missed_engagements), (1, 0));
+        assert_eq!(t1.time_s, Some(49.0));
+        assert_eq!((t2.pallet.as_str(), t2.to.as_str()), ("P2", "a"));
+        assert!((t2.position_error_m.unwrap() - 0.01).abs() < 1e-9, "{t2:?}");
+        assert_eq!((t2.engage_attempts, t2.missed_engagements), (2, 1));
+        assert_eq!(t2.time_s, Some(80.0));
+        assert!(t1.completed && t2.completed);
+        // The mission's: every engagement, and its worst pallet.
+        assert_eq!((s.engage_attempts, s.missed_engagements), (3, 1));
+        assert_eq!(s.pallet_destination.as_deref(), Some("a"));
+        assert!((s.pallet_position_error_m.unwrap() - 0.01).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_closest_approach_says_where_and_whether_travelling_or_docking() {
+        let mut r = Recorder::new();
+        let mut s = seq(1, SeqState::PathTracking, SeqState::Idle, "");
+        r.sequencer(&s, 0.0);
+        let mut t = truth(2.0, 0, 0.30);
+        t.y_m = 1.5;
+        r.truth(&t);
+        r.truth(&truth(3.0, 0, 0.25));
+        s.transitions = 2;
+        s.state = SeqState::Engaging as u8;
+        r.sequencer(&s, 1.0);
+        r.truth(&truth(4.0, 0, 0.01));
+        r.truth(&truth(4.1, 0, 0.02));
+        let sum = r.summary(&mission(), &map(), run(End::Interrupted));
+        let c = sum.min_clearance.unwrap();
+        assert_eq!(
+            (c.m, c.x_m, c.state, c.phase),
+            (0.01, 4.0, "engaging", Phase::Docking)
+        );
+        let c = sum.min_clearance_travelling.unwrap();
+        assert_eq!((c.m, c.x_m, c.state), (0.25, 3.0, "path-tracking"));
+        assert_eq!(sum.min_clearance_docking.unwrap().m, 0.01);
+        assert_eq!(sum.min_clearance_m, Some(0.01));
     }
 
     fn mission() -> Mission {
@@ -622,6 +1021,11 @@ edges = [["v1", "v2"]]
 stations = [
   { name = "a", x_m = 9.0, y_m = 3.0, theta_rad = 0.0 },
   { name = "drop", x_m = 3.0, y_m = 4.0, theta_rad = 1.5708, z_m = 0.4 },
+  { name = "drop2", x_m = 4.0, y_m = 5.0, theta_rad = 0.0, z_m = 0.8 },
+]
+pallets = [
+  { name = "P1", station = "a", tag_id = 1 },
+  { name = "P2", station = "drop2", tag_id = 2 },
 ]
 "#;
         let src = shared::config::Source::from_text(std::path::Path::new("t.toml"), text);

@@ -1,0 +1,335 @@
+//! `forkmesh bench mission`: one mission run N times, one after the other,
+//! each a `forkmesh up --sim --mission` of its own (its own iceoryx2 domain
+//! and devices folder, so a run never sees another's samples), then the
+//! figures of the runs side by side: min / median / max of the mission time,
+//! its ratios to both bounds, the pallet errors, the clearances. The runs'
+//! summaries stay in the output folder beside the bench's JSON.
+
+use crate::up::SensorProfile;
+use anyhow::{Context, Result, bail};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchArgs {
+    /// The mission to run (config/missions/*.toml).
+    #[arg(long, default_value = "config/missions/paper.toml")]
+    pub mission: PathBuf,
+    /// How many runs.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub runs: u32,
+    /// Sensor periods (as for `up`).
+    #[arg(long, value_enum, default_value = "paper")]
+    pub sensors: SensorProfile,
+    /// Give up on a run after this long, s.
+    #[arg(long, default_value_t = 900.0, value_parser = crate::args::seconds)]
+    pub timeout_s: f64,
+    /// Where the runs' summaries and the bench's JSON go (default
+    /// target/forkmesh/bench/<mission file's stem>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// min / median / max of the runs that have the figure.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Spread {
+    pub min: f64,
+    pub median: f64,
+    pub max: f64,
+    /// Runs that had the figure.
+    pub n: usize,
+}
+
+impl Spread {
+    pub fn of(values: impl IntoIterator<Item = Option<f64>>) -> Option<Self> {
+        let mut v: Vec<f64> = values
+            .into_iter()
+            .flatten()
+            .filter(|x| x.is_finite())
+            .collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        let median = if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            (v[n / 2 - 1] + v[n / 2]) / 2.0
+        };
+        Some(Self {
+            min: v[0],
+            median,
+            max: v[n - 1],
+            n,
+        })
+    }
+}
+
+/// The bench's figures over its runs.
+#[derive(Debug, Clone, Serialize)]
+pub struct Bench {
+    pub mission: String,
+    pub runs: usize,
+    pub completed: usize,
+    pub collisions_total: u32,
+    pub lower_bound_s: Option<f64>,
+    pub kinematic_bound_s: Option<f64>,
+    pub mission_time_s: Option<Spread>,
+    pub time_ratio: Option<Spread>,
+    pub kinematic_ratio: Option<Spread>,
+    /// The worst pallet of each run (position, heading).
+    pub pallet_error_m: Option<Spread>,
+    pub pallet_error_rad: Option<Spread>,
+    pub min_clearance_m: Option<Spread>,
+    pub min_clearance_travelling_m: Option<Spread>,
+    pub min_clearance_docking_m: Option<Spread>,
+    /// Each run's summary file.
+    pub summaries: Vec<PathBuf>,
+}
+
+/// What the bench takes from one run's summary (its JSON).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunFigures {
+    pub completed: bool,
+    pub collisions: u32,
+    pub lower_bound_s: Option<f64>,
+    pub kinematic_bound_s: Option<f64>,
+    pub mission_time_s: Option<f64>,
+    pub time_ratio: Option<f64>,
+    pub kinematic_ratio: Option<f64>,
+    pub pallet_error_m: Option<f64>,
+    pub pallet_error_rad: Option<f64>,
+    pub min_clearance_m: Option<f64>,
+    pub min_clearance_travelling_m: Option<f64>,
+    pub min_clearance_docking_m: Option<f64>,
+}
+
+impl RunFigures {
+    /// From a summary's JSON; a figure it lacks is `None`.
+    pub fn from_json(v: &serde_json::Value) -> Self {
+        let f = |k: &str| v.get(k).and_then(serde_json::Value::as_f64);
+        let clearance = |k: &str| v.get(k).and_then(|c| c.get("m")).and_then(|m| m.as_f64());
+        let worst_heading = v.get("tasks").and_then(|t| t.as_array()).and_then(|tasks| {
+            tasks
+                .iter()
+                .filter_map(|t| t.get("heading_error_rad").and_then(|h| h.as_f64()))
+                .reduce(f64::max)
+        });
+        Self {
+            completed: v.get("completed").and_then(|c| c.as_bool()) == Some(true),
+            collisions: v
+                .get("collisions")
+                .and_then(|c| c.as_u64())
+                .map_or(0, |c| c.min(u64::from(u32::MAX)) as u32),
+            lower_bound_s: f("lower_bound_time_s"),
+            kinematic_bound_s: f("kinematic_bound_time_s"),
+            mission_time_s: f("mission_time_s"),
+            time_ratio: f("time_ratio"),
+            kinematic_ratio: f("kinematic_ratio"),
+            pallet_error_m: f("pallet_position_error_m"),
+            pallet_error_rad: worst_heading,
+            min_clearance_m: f("min_clearance_m"),
+            min_clearance_travelling_m: clearance("min_clearance_travelling"),
+            min_clearance_docking_m: clearance("min_clearance_docking"),
+        }
+    }
+}
+
+/// The figures of the runs (pure): spreads over the completed runs.
+pub fn aggregate(mission: &str, runs: &[RunFigures], files: Vec<PathBuf>) -> Bench {
+    let done: Vec<&RunFigures> = runs.iter().filter(|s| s.completed).collect();
+    let over = |f: fn(&RunFigures) -> Option<f64>| Spread::of(done.iter().map(|s| f(s)));
+    Bench {
+        mission: mission.to_string(),
+        runs: runs.len(),
+        completed: done.len(),
+        collisions_total: runs.iter().map(|s| s.collisions).sum(),
+        lower_bound_s: runs.iter().find_map(|s| s.lower_bound_s),
+        kinematic_bound_s: runs.iter().find_map(|s| s.kinematic_bound_s),
+        mission_time_s: over(|s| s.mission_time_s),
+        time_ratio: over(|s| s.time_ratio),
+        kinematic_ratio: over(|s| s.kinematic_ratio),
+        pallet_error_m: over(|s| s.pallet_error_m),
+        pallet_error_rad: over(|s| s.pallet_error_rad),
+        min_clearance_m: over(|s| s.min_clearance_m),
+        min_clearance_travelling_m: over(|s| s.min_clearance_travelling_m),
+        min_clearance_docking_m: over(|s| s.min_clearance_docking_m),
+        summaries: files,
+    }
+}
+
+/// The bench as a table.
+pub fn table(b: &Bench) -> String {
+    let mut out = format!(
+        "bench `{}`: {}/{} runs completed, {} collisions; lower bound {}, with acceleration and docking {}\n",
+        b.mission,
+        b.completed,
+        b.runs,
+        b.collisions_total,
+        b.lower_bound_s.map_or("-".into(), |v| format!("{v:.1} s")),
+        b.kinematic_bound_s
+            .map_or("-".into(), |v| format!("{v:.1} s")),
+    );
+    out.push_str(&format!(
+        "  {:<28}{:>10}{:>10}{:>10}\n",
+        "figure", "min", "median", "max"
+    ));
+    let rows: [(&str, Option<Spread>, f64, usize); 9] = [
+        ("mission time, s", b.mission_time_s, 1.0, 1),
+        ("ratio to lower bound", b.time_ratio, 1.0, 2),
+        ("ratio to 2nd bound", b.kinematic_ratio, 1.0, 2),
+        ("pallet error, mm", b.pallet_error_m, 1e3, 1),
+        (
+            "pallet error, deg",
+            b.pallet_error_rad,
+            180.0 / std::f64::consts::PI,
+            2,
+        ),
+        ("min clearance, m", b.min_clearance_m, 1.0, 3),
+        ("  travelling, m", b.min_clearance_travelling_m, 1.0, 3),
+        ("  docking, m", b.min_clearance_docking_m, 1.0, 3),
+        ("", None, 1.0, 0),
+    ];
+    for (name, s, k, d) in rows.iter().filter(|r| !r.0.is_empty()) {
+        let cell = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{:.d$}", v * k));
+        out.push_str(&format!(
+            "  {name:<28}{:>10}{:>10}{:>10}\n",
+            cell(s.map(|s| s.min)),
+            cell(s.map(|s| s.median)),
+            cell(s.map(|s| s.max))
+        ));
+    }
+    out
+}
+
+/// Run the bench: the runs, then the table on stdout and the JSON beside
+/// the runs' summaries. Fails unless every run completed.
+pub fn run(args: BenchArgs) -> Result<()> {
+    shared::logging::init("bench");
+    let mission = shared::config::Mission::load(&args.mission)?;
+    let stem = args
+        .mission
+        .file_stem()
+        .map_or("mission".into(), |s| s.to_string_lossy().into_owned());
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("target/forkmesh/bench").join(&stem));
+    std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
+    let exe = std::env::current_exe().context("the forkmesh binary")?;
+    let set = std::env::var(shared::config::SET_ENV).unwrap_or_default();
+    let sensors = match args.sensors {
+        SensorProfile::Paper => "paper",
+        SensorProfile::Fast => "fast",
+        SensorProfile::Config => "config",
+    };
+    let (mut runs, mut files) = (Vec::new(), Vec::new());
+    for k in 1..=args.runs {
+        let file = out.join(format!("run-{k}.json"));
+        let _ = std::fs::remove_file(&file);
+        let prefix = format!("fm_b{}r{k}_", std::process::id());
+        let devices = std::env::temp_dir().join(format!("{prefix}devices"));
+        let mut overrides = vec![
+            format!("sim.devices_dir=\"{}\"", devices.display()),
+            format!(
+                "serial.nav200.path=\"{}\"",
+                devices.join("nav200").display()
+            ),
+            format!("serial.lrf.path=\"{}\"", devices.join("lrf").display()),
+            format!("serial.plc.path=\"{}\"", devices.join("plc").display()),
+        ];
+        if !set.is_empty() {
+            overrides.insert(0, set.clone());
+        }
+        eprintln!("bench `{}`: run {k}/{}", mission.name, args.runs);
+        let status = Command::new(&exe)
+            .args(["up", "--sim", "--mission"])
+            .arg(&args.mission)
+            .arg("--summary")
+            .arg(&file)
+            .arg("--svg")
+            .arg(out.join(format!("run-{k}.svg")))
+            .args(["--sensors", sensors, "--timeout-s"])
+            .arg(args.timeout_s.to_string())
+            .env(shared::ipc::PREFIX_ENV, &prefix)
+            .env(shared::config::SET_ENV, overrides.join(";"))
+            .status()
+            .context("start `forkmesh up`")?;
+        let _ = std::fs::remove_dir_all(&devices);
+        let summary = read_summary(&file)
+            .with_context(|| format!("run {k} (exit {status}) left no summary"))?;
+        runs.push(summary);
+        files.push(file);
+    }
+    let bench = aggregate(&mission.name, &runs, files);
+    let json = out.join("bench.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&bench)?)
+        .with_context(|| format!("write {}", json.display()))?;
+    print!("{}", table(&bench));
+    println!("  json {}", json.display());
+    if bench.completed < bench.runs {
+        bail!(
+            "{} of {} runs did not complete",
+            bench.runs - bench.completed,
+            bench.runs
+        );
+    }
+    Ok(())
+}
+
+fn read_summary(file: &Path) -> Result<RunFigures> {
+    let text = std::fs::read_to_string(file).with_context(|| format!("read {}", file.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("parse {}", file.display()))?;
+    Ok(RunFigures::from_json(&v))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spread_is_min_median_max_of_the_figures_there_are() {
+        let s = Spread::of([Some(3.0), None, Some(1.0), Some(2.0)]).unwrap();
+        assert_eq!((s.min, s.median, s.max, s.n), (1.0, 2.0, 3.0, 3));
+        let s = Spread::of([Some(4.0), Some(1.0)]).unwrap();
+        assert_eq!(s.median, 2.5);
+        assert_eq!(Spread::of([None, Some(f64::NAN)]), None);
+    }
+
+    #[test]
+    fn the_runs_figures_come_from_their_summaries_and_only_completed_runs_count() {
+        let run = |done: bool, t: f64, clear: f64| {
+            RunFigures::from_json(&serde_json::json!({
+                "completed": done, "collisions": u32::from(!done),
+                "lower_bound_time_s": 68.0, "kinematic_bound_time_s": 80.0,
+                "mission_time_s": t, "time_ratio": t / 68.0, "kinematic_ratio": t / 80.0,
+                "pallet_position_error_m": 0.004, "min_clearance_m": clear,
+                "min_clearance_travelling": { "m": clear + 0.1 },
+                "min_clearance_docking": null,
+                "tasks": [{ "heading_error_rad": 0.001 }, { "heading_error_rad": 0.003 }],
+            }))
+        };
+        let runs = [
+            run(true, 200.0, 0.2),
+            run(false, 50.0, 0.0),
+            run(true, 100.0, 0.3),
+        ];
+        assert_eq!(runs[0].pallet_error_rad, Some(0.003));
+        let b = aggregate("paper", &runs, Vec::new());
+        assert_eq!((b.runs, b.completed, b.collisions_total), (3, 2, 1));
+        let t = b.mission_time_s.unwrap();
+        assert_eq!((t.min, t.median, t.max), (100.0, 150.0, 200.0));
+        assert_eq!(b.min_clearance_m.unwrap().min, 0.2);
+        assert!((b.min_clearance_travelling_m.unwrap().max - 0.4).abs() < 1e-12);
+        assert_eq!(b.min_clearance_docking_m, None);
+        assert_eq!(b.kinematic_bound_s, Some(80.0));
+        let text = table(&b);
+        assert!(
+            text.contains("2/3 runs completed") && text.contains("150.0"),
+            "{text}"
+        );
+    }
+}
