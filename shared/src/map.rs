@@ -495,6 +495,10 @@ moving = [{ name = "m", r_m = 0.3, waypoints = [[0.0, 0.0, 1.0], [2.0, 0.0, 3.0]
     fn the_shipped_map_loads() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         Map::load(&root.join("config/maps/warehouse.toml")).unwrap();
+        let m = Map::load(&root.join("config/maps/crossdock.toml")).unwrap();
+        let tags: HashSet<u32> = m.pallets.iter().map(|p| p.tag_id).collect();
+        assert_eq!(tags.len(), 2, "two pallets with their own tags");
+        assert!(m.pallets.iter().any(|p| p.offset != [0.0; 3]));
     }
 
     #[test]

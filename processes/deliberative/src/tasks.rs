@@ -609,4 +609,38 @@ pallets = [{ name = "P1", station = "side", tag_id = 4 }]
         );
         assert!((s.length_m - (0.8 + 3.0 + 1.0)).abs() < 1e-3, "{xy:?}");
     }
+
+    /// The shipped cross-dock: between the rack stations of its middle aisle
+    /// the route stays on the aisle's one edge, touching no via point.
+    #[test]
+    fn the_crossdock_map_plans_both_tasks() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let map = Map::load(&root.join("config/maps/crossdock.toml")).unwrap();
+        let cfg = VehicleConfig::load(&root.join("config/vehicle.toml")).unwrap();
+        let tp = TaskPlanner::new(map, &cfg).unwrap();
+        let mut inv = Inventory::from_map(&tp.map);
+        let home = Pose2::new(2.5, 3.0, 0.0);
+        let first = tp
+            .plan(&task("P9", "inbound", "rack_b_high"), home, &inv)
+            .unwrap();
+        assert_eq!(first[1].tag_id, 9);
+        inv.pallets
+            .insert("P9".into(), Location::At("rack_b_high".into()));
+        let from = tp.site("rack_b_high").unwrap().approach;
+        let second = tp
+            .plan(&task("P5", "rack_a_low", "outbound"), from, &inv)
+            .unwrap();
+        assert_eq!(second[1].tag_id, 5);
+        assert!(
+            second[0].via.iter().all(|v| v.node.is_none()),
+            "{:?}",
+            second[0].via
+        );
+        // 1.05 m onto the aisle, 9 m along it, 1.05 m off.
+        assert!(
+            (second[0].length_m - 11.1).abs() < 0.01,
+            "{}",
+            second[0].length_m
+        );
+    }
 }
