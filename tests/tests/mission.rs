@@ -208,3 +208,61 @@ fn tasks_from_the_command_line_are_checked_run_and_cancelled() {
         t.logs()
     );
 }
+
+/// Two pallets side by side at the pick-up, with tags 3 and 7, neither
+/// vehicle.toml's `camera.tag_id` (1): the task names P1 (tag 3), the camera
+/// measures that one and the truck engages and lifts it, the other standing
+/// where it stood. Before, the camera looked for tag 1 only and the task
+/// failed at the pick-up (no valid estimate within `camera_timeout_s`). The
+/// short mission's task, from 4 m before the pick-up, followed until the load
+/// is on the fork (the transfer is the other tests').
+#[test]
+fn of_two_pallets_side_by_side_the_task_s_own_tag_is_engaged() {
+    let mut t = TestMesh::new("mission_tags");
+    let short = t.short_mission();
+    let map_file = t.dir.join("map.toml");
+    let map = std::fs::read_to_string(&map_file).unwrap();
+    let pallets = r#"pallets = [
+  { name = "P1", station = "pickup", tag_id = 1 },
+]"#;
+    assert!(map.contains(pallets), "the warehouse map's pallets changed");
+    let map = map
+        .replace(
+            pallets,
+            r#"pallets = [
+  { name = "P1", station = "pickup", tag_id = 3 },
+  { name = "P2", station = "beside", tag_id = 7 },
+]"#,
+        )
+        .replace(
+            "stations = [\n",
+            "stations = [\n  { name = \"beside\", x_m = 27.5, y_m = 10.3, theta_rad = 0.0, z_m = 0.0 },\n",
+        );
+    std::fs::write(&map_file, map).unwrap();
+    let obs = t.observer();
+    let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
+    let states = obs.subscriber(topics::SEQUENCER_STATE).unwrap();
+    t.start_mission(&short);
+    let lifted = harness::wait_until(Duration::from_secs(240), || {
+        let tr = truth.latest().unwrap()?;
+        let p = tr.pallets();
+        (p.len() == 2 && p[0].carried && p[0].z_m > 0.05).then_some(tr)
+    });
+    let engaged = states
+        .drain()
+        .unwrap()
+        .into_iter()
+        .map(|s| s.engage_attempts)
+        .max();
+    t.signal("up", libc::SIGINT);
+    let _ = t.wait_exit("up", Duration::from_secs(30));
+    let tr = lifted.unwrap_or_else(|| panic!("P1 was never lifted\n{}", t.logs()));
+    let p = tr.pallets();
+    assert_eq!((p[0].tag_id, p[1].tag_id), (3, 7));
+    assert!(
+        !p[1].carried && (p[1].x_m, p[1].y_m) == (27.5, 10.3),
+        "{tr:?}"
+    );
+    assert_eq!(tr.collisions, 0, "{tr:?}");
+    assert_eq!(engaged, Some(1), "one engagement, no miss\n{}", t.logs());
+}
