@@ -38,6 +38,14 @@ pub enum TaskError {
     NoPath(#[from] PlanError),
     #[error("the map has no via points to plan over")]
     NoGraph,
+    #[error(
+        "station `{station}` needs the fork at {need_m:.3} m, beyond its range (limits.fork_max_m = {max_m} m)"
+    )]
+    OutOfReach {
+        station: String,
+        need_m: f64,
+        max_m: f64,
+    },
 }
 
 /// Where a pallet is.
@@ -112,6 +120,7 @@ pub struct TaskPlanner {
     front_m: f64,
     v_max_mps: f64,
     fork_speed_mps: f64,
+    fork_max_m: f64,
 }
 
 /// Append `v` to a route: a point within [`AT_NODE_M`] of the last one is
@@ -148,6 +157,7 @@ impl TaskPlanner {
             front_m: cfg.geometry.front_m,
             v_max_mps: cfg.limits.v_max_mps,
             fork_speed_mps: cfg.dynamics.fork_speed_max_mps,
+            fork_max_m: cfg.limits.fork_max_m,
         })
     }
 
@@ -368,6 +378,17 @@ impl TaskPlanner {
         let lifted_h = engage_h + p.lift_m;
         let place_h = (drop.z_m + p.engage_height_m + p.lift_m).max(p.carry_height_m);
         let set_down_h = drop.z_m + p.engage_height_m - p.set_down_m;
+        // Any rack level within the fork's range; beyond it, refused here
+        // rather than by the action process half way through the task.
+        for (station, need_m) in [(&pick.name, lifted_h), (&drop.name, place_h)] {
+            if need_m > self.fork_max_m {
+                return Err(TaskError::OutOfReach {
+                    station: station.clone(),
+                    need_m,
+                    max_m: self.fork_max_m,
+                });
+            }
+        }
         let mut engage = self.dock(
             StepKind::Engage,
             pick.approach,
@@ -592,6 +613,22 @@ pallets = [{ name = "P1", station = "side", tag_id = 4 }]
         assert_eq!(nodes, [None, None, Some(1), Some(2), None], "{:?}", s.via);
         // 1 m onto the aisle, 4 m to v2, 8 m to v3, 1 m to the approach.
         assert!((s.length_m - 14.0).abs() < 0.01, "{}", s.length_m);
+    }
+
+    #[test]
+    fn a_rack_level_beyond_the_fork_s_range_is_refused_before_the_task_runs() {
+        let mut tp = aisle();
+        tp.map.stations[1].z_m = 1.4;
+        let inv = Inventory::from_map(&tp.map);
+        let home = Pose2::new(-2.0, 0.0, 0.0);
+        let e = tp.plan(&task("P1", "side", "end"), home, &inv).unwrap_err();
+        assert!(
+            matches!(&e, TaskError::OutOfReach { station, .. } if station == "end"),
+            "{e}"
+        );
+        assert!(e.to_string().contains("1.545 m"), "{e}");
+        tp.map.stations[1].z_m = 1.3;
+        assert!(tp.plan(&task("P1", "side", "end"), home, &inv).is_ok());
     }
 
     #[test]
