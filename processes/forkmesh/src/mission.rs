@@ -148,8 +148,8 @@ pub fn run(args: UpArgs) -> Result<()> {
         events: &mission.events,
         plans: &recorder.paths,
         driven: &recorder.driven,
-        pallet_start: recorder.pallet_start(),
-        pallet_final: recorder.pallet_final(),
+        pallets_start: recorder.pallets_start(),
+        pallets_final: recorder.pallets_final(),
     });
     write(&svg_file, &picture)?;
     print!("{}", report(&summary, &json_file, &svg_file));

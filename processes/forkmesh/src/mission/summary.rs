@@ -519,6 +519,20 @@ impl Recorder {
         self.collisions
     }
 
+    /// Every pallet at the start of the run.
+    pub fn pallets_start(&self) -> Vec<Pose> {
+        self.first_truth.as_ref().map_or(Vec::new(), |t| {
+            t.pallets().iter().map(pallet_pose).collect()
+        })
+    }
+
+    /// Every pallet at the end of the run.
+    pub fn pallets_final(&self) -> Vec<Pose> {
+        self.truth.as_ref().map_or(Vec::new(), |t| {
+            t.pallets().iter().map(pallet_pose).collect()
+        })
+    }
+
     /// The first pallet at the start of the run.
     pub fn pallet_start(&self) -> Option<Pose> {
         self.first_truth

@@ -87,8 +87,9 @@ pub struct Scene<'a> {
     pub events: &'a [EventSpec],
     pub plans: &'a [PlannedPath],
     pub driven: &'a [DrivenPoint],
-    pub pallet_start: Option<Pose>,
-    pub pallet_final: Option<Pose>,
+    /// Every pallet at the start and at the end of the run.
+    pub pallets_start: Vec<Pose>,
+    pub pallets_final: Vec<Pose>,
 }
 
 /// A pallet's footprint: the face centre at the pose, `PALLET_DEPTH_M` deep
@@ -210,14 +211,14 @@ pub fn render(scene: &Scene) -> String {
     draw_events(&mut s, &view, scene.events);
     draw_plans(&mut s, &view, scene.plans);
     draw_driven(&mut s, &view, scene.driven);
-    if let Some(p) = scene.pallet_start {
+    for &p in &scene.pallets_start {
         let _ = writeln!(
             s,
             r##"<polygon points="{}" fill="none" stroke="#8b6914" stroke-width="1.5" stroke-dasharray="4 2"/>"##,
             view.points(pallet_corners(p))
         );
     }
-    if let Some(p) = scene.pallet_final {
+    for &p in &scene.pallets_final {
         let _ = writeln!(
             s,
             r##"<polygon points="{}" fill="#d2a04a" fill-opacity="0.6" stroke="#8b6914" stroke-width="1.5"/>"##,
@@ -528,8 +529,8 @@ stations = [{ name = "drop", x_m = 9.0, y_m = 3.0, theta_rad = 0.0 }]
             events: &events,
             plans: &plans,
             driven: &driven,
-            pallet_start: Some([9.0, 3.0, 0.0]),
-            pallet_final: Some([4.0, 4.0, -std::f64::consts::FRAC_PI_2]),
+            pallets_start: vec![[9.0, 3.0, 0.0]],
+            pallets_final: vec![[4.0, 4.0, -std::f64::consts::FRAC_PI_2]],
         })
     }
 
