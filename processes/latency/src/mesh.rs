@@ -374,11 +374,11 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
         // first command stamped after the kill: the successor's.
         let (mut first_ns, mut min_sp, mut min_v) = (None, f64::MAX, f64::MAX);
         while now_ns().saturating_sub(t0) < 1_000_000_000 {
-            if first_ns.is_none() {
-                first_ns = commands
-                    .latest()?
-                    .filter(|c| c.stamp_ns > t0)
-                    .map(|c| c.stamp_ns - t0);
+            if let Some(c) = commands.latest()?.filter(|c| c.stamp_ns > t0) {
+                first_ns.get_or_insert(c.stamp_ns - t0);
+                if std::env::var_os("FM_DEBUG_KILL").is_some() && c.stamp_ns - t0 < 400_000_000 {
+                    eprintln!("  +{} v {:.3}", human(c.stamp_ns - t0), c.v_mps);
+                }
             }
             if let Some(t) = truth.latest()?.filter(|t| t.stamp_ns > t0) {
                 min_sp = min_sp.min(t.plc_setpoint_v_mps);
