@@ -65,6 +65,15 @@ pub struct ControlConfig {
     /// OB test corridor: vehicle width plus this margin on each side.
     #[serde(default = "d::ob_margin_m")]
     pub ob_margin_m: f64,
+    /// Path tracking rounds the via points' corners with arcs that leave
+    /// the polyline by at most this (0: no rounding, the corners stay sharp).
+    #[serde(default = "d::corner_cut_m")]
+    pub corner_cut_m: f64,
+    /// The braking the speed profiles plan with (path tracking's end and
+    /// corners, the docking approach, the end of a turn); at most
+    /// limits.accel_max_mps2.
+    #[serde(default = "d::profile_decel_mps2")]
+    pub profile_decel_mps2: f64,
 }
 
 mod d {
@@ -103,6 +112,12 @@ mod d {
     }
     pub fn ob_margin_m() -> f64 {
         0.2
+    }
+    pub fn corner_cut_m() -> f64 {
+        0.13
+    }
+    pub fn profile_decel_mps2() -> f64 {
+        0.3
     }
 }
 
@@ -183,6 +198,12 @@ impl ControlConfig {
                 Within(1.0, 64.0),
             ),
             ("control.ob_margin_m", self.ob_margin_m, NonNegative(10.0)),
+            ("control.corner_cut_m", self.corner_cut_m, NonNegative(2.0)),
+            (
+                "control.profile_decel_mps2",
+                self.profile_decel_mps2,
+                Positive(10.0),
+            ),
         ])
     }
 }

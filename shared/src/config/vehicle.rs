@@ -513,6 +513,16 @@ impl VehicleConfig {
                 format!("must not exceed limits.accel_max_mps2 / limits.v_max_mps = {lam_max:.3}"),
             ));
         }
+        // The speed profiles brake at this; the limiter must be able to.
+        if self.control.profile_decel_mps2 > l.accel_max_mps2 {
+            return Err(src.invalid(
+                "control.profile_decel_mps2",
+                format!(
+                    "must not exceed limits.accel_max_mps2 = {}",
+                    l.accel_max_mps2
+                ),
+            ));
+        }
         if self.mission.carry_height_m > l.fork_max_m {
             return Err(src.invalid(
                 "mission.carry_height_m",

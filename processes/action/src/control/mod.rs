@@ -42,6 +42,7 @@ pub mod geodesic;
 pub mod nav;
 pub mod obstacles;
 pub mod path;
+pub mod profile;
 pub mod turn;
 
 pub use avoidance::{AvoidOutput, CollisionAvoidance, NavigationFunction, Obstacle};
@@ -169,6 +170,10 @@ pub struct ControlParams {
     pub avoid_margin_m: f64,
     pub ob_margin_m: f64,
     pub fix_gain: f64,
+    /// The rounded route leaves the via points' polyline by at most this.
+    pub corner_cut_m: f64,
+    /// The braking the speed profiles plan with (path, docking, turn).
+    pub profile_decel_mps2: f64,
     pub obstacles: ObstacleParams,
     /// Control period 1 / rate_hz.
     pub period_s: f64,
@@ -197,6 +202,8 @@ impl ControlParams {
             avoid_margin_m: c.avoid_margin_m,
             ob_margin_m: c.ob_margin_m,
             fix_gain: c.fix_gain,
+            corner_cut_m: c.corner_cut_m,
+            profile_decel_mps2: c.profile_decel_mps2,
             obstacles: ObstacleParams {
                 lrf_mount: Pose2::new(m.x_m, m.y_m, m.theta_rad),
                 max_range_m: obstacles::LRF_MAX_RANGE_M,
@@ -226,6 +233,15 @@ impl ControlParams {
                 "control.avoid_lambda_per_s",
                 format!(
                     "must not exceed accel_max / v_max = {lam_max:.3} (the barrier's speed cap must be followable)"
+                ),
+            );
+        }
+        if !(self.profile_decel_mps2 > 0.0 && self.profile_decel_mps2 <= self.accel_max_mps2) {
+            return bad(
+                "control.profile_decel_mps2",
+                format!(
+                    "must be positive and at most limits.accel_max_mps2 = {} (the limiter must follow the profile)",
+                    self.accel_max_mps2
                 ),
             );
         }

@@ -18,8 +18,8 @@
 //! the vehicle is within via_tolerance_m of it; the FSM then hands over to
 //! configuration control.
 
-use super::configuration::law_locked;
 use super::nav::NavVars;
+use super::profile::{self, Profile, Route};
 use super::{Command, ControlError, ControlParams, Direction, Limiter, Pose2, pose_finite};
 use serde::Serialize;
 use shared::geometry::{point_segment, wrap};
@@ -105,8 +105,16 @@ impl Path {
 
     /// Closest point: (arc length, distance) — the cross-track error.
     pub fn project(&self, x: f64, y: f64) -> (f64, f64) {
+        self.project_within(x, y, f64::NEG_INFINITY, f64::INFINITY)
+    }
+
+    /// [`Path::project`] over the segments that overlap [s_lo, s_hi] only.
+    pub fn project_within(&self, x: f64, y: f64, s_lo: f64, s_hi: f64) -> (f64, f64) {
         let mut best = (0.0, f64::INFINITY);
         for i in 0..self.pts.len() - 1 {
+            if self.cum[i + 1] < s_lo || self.cum[i] > s_hi {
+                continue;
+            }
             let (a, b) = (self.pts[i], self.pts[i + 1]);
             let seg = [a.0, a.1, b.0, b.1];
             let d = point_segment(x, y, &seg);
@@ -116,6 +124,9 @@ impl Path {
                 let t = (((x - a.0) * ex + (y - a.1) * ey) / len2).clamp(0.0, 1.0);
                 best = (self.cum[i] + t * len2.sqrt(), d);
             }
+        }
+        if best.1.is_infinite() && (s_lo.is_finite() || s_hi.is_finite()) {
+            return self.project(x, y);
         }
         best
     }
@@ -129,23 +140,45 @@ pub struct PathOutput {
     pub goal_x_m: f64,
     pub goal_y_m: f64,
     pub goal_theta_rad: f64,
+    /// The goal's arc length along the route.
     pub s_m: f64,
-    /// Eq. (15).
+    /// The speed O_b is asked to drive (the profile less eq. (15)'s
+    /// slow-down for the tracking error).
     pub s_dot_mps: f64,
     /// Index of the next via point not yet passed (VP events).
     pub next_via: usize,
     /// The goal is at the end and the vehicle within via_tolerance_m of it (FVP).
     pub done: bool,
+    /// Distance to the via points' polyline (not to the rounded route).
     pub cross_track_m: f64,
     pub invalid_input: bool,
+}
+
+/// The goal leads the vehicle's projection on the route by this at least ...
+pub const LEAD_MIN_M: f64 = 0.4;
+/// ... and by the distance this long at the profile's speed.
+pub const LEAD_TIME_S: f64 = 1.2;
+/// The projection is searched this far behind / ahead of the last one (a
+/// U-shaped route passes close to itself).
+pub const PROJECT_BACK_M: f64 = 0.5;
+pub const PROJECT_AHEAD_M: f64 = 2.0;
+
+#[derive(Debug, Clone)]
+struct Rounded {
+    route: Path,
+    profile: Profile,
 }
 
 #[derive(Debug, Clone)]
 pub struct PathTracker {
     path: Path,
     direction: Direction,
+    /// The route with its corners rounded and its speed profile, built at
+    /// the first step from that step's parameters.
+    rounded: Option<Rounded>,
+    /// The vehicle's projection on the route.
+    s_vehicle: f64,
     s: f64,
-    started: bool,
     done: bool,
     next_via: usize,
     limiter: Limiter,
@@ -156,8 +189,9 @@ impl PathTracker {
         Self {
             path,
             direction,
+            rounded: None,
+            s_vehicle: 0.0,
             s: 0.0,
-            started: false,
             done: false,
             next_via: 1,
             limiter: Limiter::new(),
@@ -174,36 +208,63 @@ impl PathTracker {
         &self.path
     }
 
+    /// The rounded route (after the first step).
+    pub fn route(&self) -> Option<&Path> {
+        self.rounded.as_ref().map(|r| &r.route)
+    }
+
     pub fn direction(&self) -> Direction {
         self.direction
     }
 
-    fn goal_at(&self, s: f64) -> Pose2 {
-        let (x, y, h) = self.path.point_at(s);
+    fn rounded(&mut self, p: &ControlParams) -> &Rounded {
+        self.rounded.get_or_insert_with(|| {
+            let r_min = profile::min_radius(p.wheelbase_m, p.steer_max_rad);
+            let route = profile::smooth(self.path.points(), r_min, p.corner_cut_m)
+                .ok()
+                .and_then(|r| Some((Path::new(&r.points).ok()?, r)));
+            let (route, r) = match route {
+                Some(x) => x,
+                // The polyline itself, every corner sharp (cannot happen for
+                // a valid path, but no input may panic).
+                None => {
+                    let n = self.path.points().len();
+                    let r = Route {
+                        points: self.path.points().to_vec(),
+                        kappa: vec![0.0; n - 1],
+                        sharp: vec![true; n],
+                    };
+                    (self.path.clone(), r)
+                }
+            };
+            let pivot = profile::curve_speed(1.0 / r_min, p.wheelbase_m, p.v_min_mps.max(0.1));
+            let profile = Profile::new(
+                &r,
+                p.wheelbase_m,
+                p.v_max_mps,
+                pivot.max(p.v_min_mps),
+                p.profile_decel_mps2,
+            );
+            Rounded { route, profile }
+        })
+    }
+
+    fn goal_at(route: &Path, direction: Direction, s: f64) -> Pose2 {
+        let (x, y, h) = route.point_at(s);
         // Heading of the chord to a point HEADING_LEAD_M further on: it turns
-        // smoothly through a corner instead of jumping by the corner's angle
-        // (a jump in phi stops the goal in (15) and the vehicle overruns it).
-        let ahead = (s + HEADING_LEAD_M).min(self.path.length());
-        let (ax, ay, _) = self.path.point_at(ahead);
+        // smoothly through a corner instead of jumping by the corner's angle.
+        let ahead = (s + HEADING_LEAD_M).min(route.length());
+        let (ax, ay, _) = route.point_at(ahead);
         let h = if (ax - x).hypot(ay - y) > 0.5 * HEADING_LEAD_M {
             (ay - y).atan2(ax - x)
         } else {
             h
         };
-        let h = match self.direction {
+        let h = match direction {
             Direction::Forward => h,
             Direction::Backward => wrap(h + std::f64::consts::PI),
         };
         Pose2::new(x, y, h)
-    }
-
-    /// Eq. (15)'s error measure in the variables the chasing law drives to 0.
-    fn error(&self, n: &NavVars) -> f64 {
-        let m = match self.direction {
-            Direction::Forward => *n,
-            Direction::Backward => n.reversed(),
-        };
-        (m.rho * m.rho + m.alpha * m.alpha + m.phi * m.phi).sqrt()
     }
 
     pub fn limiter_mut(&mut self) -> &mut Limiter {
@@ -223,8 +284,10 @@ impl PathTracker {
         } else {
             p.period_s
         };
+        let started = self.rounded.is_some();
+        let Rounded { route, profile } = self.rounded(p).clone();
         if !pose_finite(&pose) {
-            let g = self.goal_at(self.s);
+            let g = Self::goal_at(&route, self.direction, self.s);
             return PathOutput {
                 command: self.limiter.stop(p, dt),
                 goal_x_m: g.x,
@@ -238,29 +301,58 @@ impl PathTracker {
                 invalid_input: true,
             };
         }
-        let (s_vehicle, cross) = self.path.project(pose.x, pose.y);
-        if !self.started {
-            // A little ahead of the vehicle: at rho ~ 0 the bearing alpha is
-            // noise and (15) would hold the goal still.
-            self.s = (s_vehicle + START_LEAD_M).min(self.path.length());
-            self.started = true;
-        }
+        let (s_poly, cross) = self.path.project(pose.x, pose.y);
+        let (lo, hi) = if started {
+            (
+                self.s_vehicle - PROJECT_BACK_M,
+                self.s_vehicle + PROJECT_AHEAD_M,
+            )
+        } else {
+            (0.0, route.length())
+        };
+        let (s_v, _) = route.project_within(pose.x, pose.y, lo, hi);
+        self.s_vehicle = s_v;
         let last = self.path.points().len() - 1;
         while self.next_via < last {
             let (vx, vy) = self.path.points()[self.next_via];
             let near = (pose.x - vx).hypot(pose.y - vy) < p.via_tolerance_m;
-            if near || s_vehicle >= self.path.via_s(self.next_via) {
+            if near || s_poly >= self.path.via_s(self.next_via) {
                 self.next_via += 1;
             } else {
                 break;
             }
         }
-        let n = NavVars::new(pose, self.goal_at(self.s));
-        let s_dot = (p.v_max_mps - self.error(&n) / p.gains.k_q()).max(0.0);
-        self.s = (self.s + s_dot * dt).min(self.path.length());
-        let goal = self.goal_at(self.s);
+        // The speed: the profile at the vehicle, less eq. (15)'s slow-down
+        // for the error from the route (cross-track and heading).
+        let (_, _, tangent) = route.point_at(s_v);
+        let heading = match self.direction {
+            Direction::Forward => pose.theta,
+            Direction::Backward => wrap(pose.theta + std::f64::consts::PI),
+        };
+        let (_, off) = route.project_within(pose.x, pose.y, lo, hi);
+        let err = off.hypot(wrap(heading - tangent));
+        let u_prof = profile.speed_at(s_v);
+        let u = (u_prof - err / p.gains.k_q()).max(p.v_min_mps.min(u_prof.max(0.0)));
+        let lead = (u * LEAD_TIME_S).max(LEAD_MIN_M);
+        self.s = (s_v + lead).min(route.length()).max(self.s);
+        let sharp_ahead = rounded_sharp_within(&profile, s_v, self.s);
+        let on_tangent = self.s < route.length() && !sharp_ahead;
+        // The goal: `lead` ahead on the route's tangent at the vehicle's
+        // projection, with the tangent's heading (the law corrects the
+        // offset from the route); the route's own point near the end or a
+        // sharp corner.
+        let goal = if on_tangent {
+            let (px, py, _) = route.point_at(s_v);
+            let h = match self.direction {
+                Direction::Forward => tangent,
+                Direction::Backward => wrap(tangent + std::f64::consts::PI),
+            };
+            Pose2::new(px + lead * tangent.cos(), py + lead * tangent.sin(), h)
+        } else {
+            Self::goal_at(&route, self.direction, self.s)
+        };
         let n = NavVars::new(pose, goal);
-        let at_end = self.s >= self.path.length();
+        let at_end = self.s >= route.length();
         if at_end && n.rho < p.via_tolerance_m {
             self.done = true;
             self.next_via = last + 1;
@@ -268,7 +360,18 @@ impl PathTracker {
         let command = if self.done {
             self.limiter.stop(p, dt)
         } else {
-            let raw = law_locked(p, &n, self.direction);
+            let wheel = measured_steer
+                .filter(|s| s.is_finite())
+                .unwrap_or(self.limiter.previous().steer_rad);
+            // The route's curvature a little ahead (the wheel's lag): the
+            // feedforward that the law's goal on the tangent does not give.
+            let k_ff = if on_tangent {
+                profile.kappa_at(s_v + u * FEEDFORWARD_LEAD_S)
+            } else {
+                0.0
+            };
+            let raw = tracking_law(p, &n, self.direction, k_ff);
+            let raw = time_scale(raw, u.max(p.v_min_mps), wheel, p.v_max_mps);
             self.limiter.apply_steer_first(raw, measured_steer, p, dt)
         };
         PathOutput {
@@ -277,12 +380,69 @@ impl PathTracker {
             goal_y_m: goal.y,
             goal_theta_rad: goal.theta,
             s_m: self.s,
-            s_dot_mps: s_dot,
+            s_dot_mps: u,
             next_via: self.next_via,
             done: self.done,
             cross_track_m: cross,
             invalid_input: false,
         }
+    }
+}
+
+fn rounded_sharp_within(profile: &Profile, s0: f64, s1: f64) -> bool {
+    profile.sharp_within(s0, s1)
+}
+
+/// The curvature feedforward looks this far ahead in time (the wheel turns
+/// at steer_rate_max and the PLC's loop lags).
+pub const FEEDFORWARD_LEAD_S: f64 = 0.4;
+
+/// Eq. (11)-(14) toward the goal on the tangent, in (u, w) form, plus the
+/// route's curvature `k_ff` (signed, left > 0, along the direction of
+/// travel): w = w_law + u k_ff. The drive sign is locked to the direction.
+pub fn tracking_law(p: &ControlParams, n: &NavVars, dir: Direction, k_ff: f64) -> Command {
+    let m = match dir {
+        Direction::Forward => *n,
+        Direction::Backward => n.reversed(),
+    };
+    let (u, w) = super::configuration::forward_uw(&m, &p.gains);
+    if !(u.is_finite() && w.is_finite()) {
+        return Command::ZERO;
+    }
+    let k_ff = if k_ff.is_finite() { k_ff } else { 0.0 };
+    let w = w + u.max(0.0) * k_ff;
+    let (v, d) =
+        super::configuration::uw_to_v_delta(u, w, p.wheelbase_m, p.steer_max_rad, &mut 1.0, true);
+    let (v, d) = match dir {
+        Direction::Forward => (v, d),
+        Direction::Backward => (-v, -d),
+    };
+    if !(v.is_finite() && d.is_finite()) {
+        return Command::ZERO;
+    }
+    Command {
+        v_mps: v.clamp(-p.v_max_mps, p.v_max_mps),
+        steer_rad: d,
+    }
+}
+
+/// The law's steering with O_b driven at `u` (a positive time scaling of
+/// the law: the same curvature, so the same path in the plane): the wheel
+/// speed is u / cos(delta), delta the larger of the wanted and the wheel's
+/// present angle (so that O_b is not faster than `u` while the wheel is
+/// still turning), at most `v_max`. A stop stays a stop.
+pub fn time_scale(c: Command, u: f64, wheel: f64, v_max: f64) -> Command {
+    if c.v_mps == 0.0 || !(u.is_finite() && u > 0.0) {
+        return c;
+    }
+    let cos = c
+        .steer_rad
+        .cos()
+        .max(if wheel.is_finite() { wheel.cos() } else { 0.0 });
+    let v = (u / cos.max(1e-3)).min(v_max);
+    Command {
+        v_mps: v.copysign(c.v_mps),
+        ..c
     }
 }
 
@@ -306,21 +466,61 @@ mod tests {
     }
 
     #[test]
-    fn goal_moves_at_v_max_when_aligned_and_waits_when_far() {
+    fn straight_and_clear_it_asks_v_max_and_slows_for_the_error() {
         let p = params();
         let path = Path::new(&[(0.0, 0.0), (10.0, 0.0)]).unwrap();
         let mut t = PathTracker::new(path.clone(), Direction::Forward);
         let o = t.step(&p, Pose2::new(0.0, 0.0, 0.0), None, p.period_s);
-        // The goal starts START_LEAD_M ahead: (15) gives v_max - lead / k_q.
-        let expect = p.v_max_mps - START_LEAD_M / p.gains.k_q();
-        assert!((o.s_dot_mps - expect).abs() < 1e-9, "{o:?}");
-        assert!(o.command.v_mps >= 0.0);
-        // Farther than v_max k_q from the goal: the goal waits.
-        let far = p.v_max_mps * p.gains.k_q() + 1.0;
+        assert!((o.s_dot_mps - p.v_max_mps).abs() < 1e-9, "{o:?}");
+        assert!(o.command.v_mps > 0.0 && o.command.v_mps <= p.accel_max_mps2 * p.period_s + 1e-12);
+        // 1 m off the route and 1 rad off its heading: eq. (15)'s slow-down.
         let mut t = PathTracker::new(path, Direction::Forward);
-        let o = t.step(&p, Pose2::new(0.0, far, 3.0), None, p.period_s);
-        assert_eq!(o.s_dot_mps, 0.0);
+        let o = t.step(&p, Pose2::new(0.0, 1.0, 1.0), None, p.period_s);
+        let expect = p.v_max_mps - 2f64.sqrt() / p.gains.k_q();
+        assert!((o.s_dot_mps - expect).abs() < 1e-9, "{o:?}");
         assert!(o.command.is_finite());
+    }
+
+    /// Kinematics (1)-(3) with the wheel at steer_rate_max: a right angle
+    /// and a U-turn of 3 m are driven within 0.15 m of the via points'
+    /// polyline, at the profile's speed.
+    #[test]
+    fn corners_are_taken_at_speed_within_the_cut() {
+        use shared::model::kinematics;
+        let p = params();
+        for (pts, min_mean) in [
+            (vec![(0.0, 0.0), (6.0, 0.0), (6.0, 4.0), (12.0, 4.0)], 0.55),
+            (vec![(0.0, 0.0), (6.0, 0.0), (6.0, 3.0), (0.0, 3.0)], 0.5),
+        ] {
+            let path = Path::new(&pts).unwrap();
+            let mut t = PathTracker::new(path.clone(), Direction::Forward);
+            let (mut pose, mut steer, mut worst, mut time) = (Pose2::default(), 0.0, 0.0f64, 0.0);
+            let mut done = false;
+            for _ in 0..4000 {
+                let o = t.step(&p, pose, Some(steer), p.period_s);
+                if o.done {
+                    done = true;
+                    break;
+                }
+                let ds = p.steer_rate_max_radps * p.period_s;
+                steer += (o.command.steer_rad - steer).clamp(-ds, ds);
+                for _ in 0..50 {
+                    let (dx, dy, dth) =
+                        kinematics(pose.theta, o.command.v_mps, steer, p.wheelbase_m);
+                    pose = Pose2::new(
+                        pose.x + dx * 1e-3,
+                        pose.y + dy * 1e-3,
+                        pose.theta + dth * 1e-3,
+                    );
+                }
+                worst = worst.max(path.project(pose.x, pose.y).1);
+                time += p.period_s;
+            }
+            assert!(done, "{pts:?}: {pose:?}");
+            assert!(worst <= 0.15, "{pts:?}: cross-track {worst:.3} m");
+            let mean = path.length() / time;
+            assert!(mean >= min_mean, "{pts:?}: {mean:.2} m/s over {time:.1} s");
+        }
     }
 
     #[test]
