@@ -158,6 +158,8 @@ pub struct ActionCore {
     seq: u64,
     /// When the previous step ran (its dt is the time since).
     last_tick_ns: u64,
+    /// The turn's wheel speed that the sweep allows.
+    turn_v_mps: f64,
     /// Body front, fork length, width (the docking bay).
     geometry: (f64, f64, f64),
     /// What the next step is computed on the arrival of.
@@ -173,6 +175,7 @@ impl ActionCore {
             params,
             fork_tolerance_m: cfg.mission.fork_tolerance_m,
             sweep_m: crate::control::turn::sweep_radius(cfg),
+            turn_v_mps: crate::control::turn::turn_speed(cfg),
             fork_m: None,
             pose_deadline_ns: cfg.control.pose_deadline_ms.saturating_mul(1_000_000),
             scan_deadline_ns: cfg.control.scan_deadline_ms.saturating_mul(1_000_000),
@@ -234,11 +237,21 @@ impl ActionCore {
                 fork_m = Some(*height_m);
                 Active::Fork(*height_m)
             }
-            ActionGoal::Turn { heading } => Active::Turn(crate::control::turn::Turn::new(*heading)),
+            ActionGoal::Turn { heading } => {
+                Active::Turn(crate::control::turn::Turn::with_speed(*heading, self.turn_v_mps))
+            }
             ActionGoal::Configuration { goal, direction } => {
                 Active::Config(ConfigurationControl::new(*goal, *direction))
             }
             ActionGoal::Path { points, direction } => {
+                if *direction == Direction::Backward {
+                    // The profile plans with the speed the rear protection
+                    // lets through (its cap would otherwise cut it short).
+                    params.v_max_mps = params
+                        .v_max_mps
+                        .min(self.protection.reverse_max_mps())
+                        .max(self.base.v_min_mps);
+                }
                 Active::Path(PathTracker::new(Path::new(points)?, *direction))
             }
             ActionGoal::Avoid { goal } => Active::Avoid(CollisionAvoidance::new(*goal)),

@@ -938,13 +938,13 @@ impl Sequencer {
         let (x, y) = Self::via(step, self.via_index);
         self.path_base = self.via_index;
         self.reversing = true;
-        let v = self.p.v_dock_mps;
+        // No speed limit of its own: the action process drives a reversed
+        // leg at the rear protection's cap.
         self.issue(now_ns, ActionMode::Path, |c| {
             c.direction = direction::BACKWARD;
             c.via_count = 2;
             (c.via_x_m[0], c.via_y_m[0]) = (pose.x, pose.y);
             (c.via_x_m[1], c.via_y_m[1]) = (x, y);
-            c.v_max_mps = v;
         });
         self.go(
             SeqState::PathTracking,

@@ -53,6 +53,18 @@
 //!   off to a standoff [`STANDOFF_M`] behind the goal on its axis and
 //!   approaches again (a two-point turn).
 //!
+//! # The docking profile (a time scaling)
+//!
+//! Printed, (11)'s speed k1 rho decays exponentially: the last 0.1 m of an
+//! engage took seconds at the dead-band floor. [`dock_profile`] raises the
+//! speed of O_b to the trapezoid's tail on the distance left,
+//! sqrt(2 a (rho - stop)), a = [`DOCK_DECEL_FRACTION`] x
+//! profile_decel_mps2, at most the command's v_max, never below what the
+//! law asks. It multiplies v by a positive factor and keeps delta: the
+//! closed-loop path and the equilibrium of (11)-(14) are unchanged, and so
+//! is the stability argument (rho' = -k1 rho cos^2(alpha) scaled by a
+//! positive factor still decreases). Not during a terminal retreat.
+//!
 //! Stop: when the estimated error, and the error where the vehicle will come
 //! to rest (one period at the current set-point, then braking at
 //! accel_max), are inside stop_fraction x tolerance, the law latches
@@ -194,6 +206,38 @@ pub fn terminal_law(
     let scale = (n.rho / nv.rho.max(1e-9)).min(1.0);
     Command {
         v_mps: c.v_mps * scale,
+        ..c
+    }
+}
+
+/// The docking profile brakes at this fraction of profile_decel_mps2.
+pub const DOCK_DECEL_FRACTION: f64 = 0.5;
+
+/// The docking profile: O_b at least at the speed that still stops in the
+/// distance left (`left_m`, braking at profile_decel_mps2), at most v_max,
+/// never slower than the law asks. A positive time scaling of the law (the
+/// steering is the law's), so its path and its equilibrium are unchanged;
+/// it replaces the k1 rho decay of (11), whose last 0.1 m took seconds at
+/// v_min, by a trapezoid on the distance left.
+pub fn dock_profile(p: &ControlParams, c: Command, left_m: f64, wheel: f64) -> Command {
+    // Half the profile's braking: the last centimetres are where the pose
+    // lag and the drive's dead band show (7 mm off at the full rate, 4 mm
+    // before the profile).
+    let decel = DOCK_DECEL_FRACTION * p.profile_decel_mps2;
+    let u = super::profile::stopping_speed(left_m, decel, 0.0, p.v_max_mps);
+    if c.v_mps == 0.0 || !u.is_finite() || u <= 0.0 {
+        return c;
+    }
+    let cos = c
+        .steer_rad
+        .cos()
+        .max(if wheel.is_finite() { wheel.cos() } else { 0.0 })
+        .max(1e-3);
+    if c.v_mps.abs() * c.steer_rad.cos() >= u {
+        return c;
+    }
+    Command {
+        v_mps: (u / cos).min(p.v_max_mps).max(c.v_mps.abs()).copysign(c.v_mps),
         ..c
     }
 }
@@ -434,6 +478,14 @@ impl ConfigurationControl {
                 (self.goal, dir)
             };
             let raw = terminal_law(p, pose, target, law_dir, &mut self.sign);
+            let raw = if self.retreat {
+                raw
+            } else {
+                let wheel = measured_steer
+                    .filter(|s| s.is_finite())
+                    .unwrap_or(self.limiter.previous().steer_rad);
+                dock_profile(p, raw, n.rho - stop_m, wheel)
+            };
             self.limiter.apply_steer_first(raw, measured_steer, p, dt)
         };
         ConfigOutput {

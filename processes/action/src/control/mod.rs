@@ -23,6 +23,18 @@
 //! so it inherits the forward law's proof; `phi - pi` is wrapped, which the
 //! printed formula leaves implicit but needs (phi near -pi would give -2 pi).
 //!
+//! # Speed: profiles as time scalings
+//!
+//! The laws are designed on the kinematic model, where a positive scaling
+//! of the speed (v, w) -> lambda (v, w) leaves the path in the plane and
+//! every equilibrium unchanged. Path tracking, docking and the turn use
+//! that to drive at the truck's speed ([`profile`]): path tracking at a
+//! profile along a route with rounded corners (v_max where straight,
+//! slower on arcs, braking for the end), configuration control at the
+//! trapezoid's tail on the distance left instead of k1 rho's decay, the
+//! turn at the speed its sweep allows. Each module's docs say what it
+//! changes and why the paper's stability argument still holds.
+//!
 //! # Collision avoidance: tracking the free-space descent direction
 //!
 //! See [`avoidance`]: a strict descent of (16) stalls in front of an

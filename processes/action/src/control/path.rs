@@ -1,21 +1,41 @@
-//! Path tracking, eq. (15): a goal configuration moves along a polyline
-//! through the via points and the vehicle chases it with configuration
-//! control, (11)-(12) forward or (13)-(14) backward.
+//! Path tracking, eq. (15) at the truck's speed: a goal configuration on
+//! the route leads the vehicle, which chases it with configuration control's
+//! law, (11)-(12) forward or (13)-(14) backward.
 //!
-//! The goal advances at s' = max(0, v_max - (1/k_q) sqrt(rho^2 + alpha^2 + phi^2)),
-//! s always increasing from the first to the last via point; the direction
-//! (the sign in (15)) says whether the vehicle drives along it forward or
-//! backward. Deviation from print: for backward tracking the error in (15) is
-//! taken in the reversed variables (rho, alpha - pi, phi + pi) that (13)-(14)
-//! drive to zero. With the printed alpha, phi (which converge to pi there)
-//! sqrt(...) >= pi sqrt(2) and, for k_q v_max < 4.4, the goal would never move.
+//! # What changed from the printed (15), and why it is still stable
 //!
-//! The goal's heading is the direction of the chord to the path point
-//! [`HEADING_LEAD_M`] further on (plus pi when backward): the segment's own
-//! direction on straight stretches, turning smoothly through corners. The
-//! drive sign is locked to the direction (the printed v >= 0 of (11)): a
-//! goal that falls behind is turned toward, not backed into. The tracker is done when the goal sits at the last via point and
-//! the vehicle is within via_tolerance_m of it; the FSM then hands over to
+//! * The route: the via points' polyline with its corners rounded by arcs
+//!   within control.corner_cut_m ([`super::profile::smooth`]); via-point
+//!   events (VP) are still counted on the polyline.
+//! * The speed: printed, the goal moves at s' = v_max - |e| / k_q and the
+//!   vehicle follows at k1 rho, so it settles where k1 rho = s' (0.61 of
+//!   0.8 m/s with k_q = 8). Here O_b is driven at the speed profile
+//!   ([`super::profile::Profile`]: v_max on straights, slower on arcs,
+//!   braking for the end) less eq. (15)'s |e| / k_q, |e| the distance to the
+//!   route and the heading error to its tangent, and the law's output is
+//!   time-scaled to it ([`time_scale`]): its steering, a positive scaling of
+//!   its speed. On the kinematic model (1)-(3) a positive time scaling does
+//!   not change the path in the plane, so the law's geometry is kept.
+//! * The goal: [`LEAD_TIME_S`] x the speed ahead (at least [`LEAD_MIN_M`])
+//!   on the route's tangent at the vehicle's projection, with the tangent's
+//!   heading, instead of on the route itself; the route's curvature a
+//!   little ahead is added as feedforward, w = w_law + u k
+//!   ([`tracking_law`]). On a straight this is exactly the law toward a goal
+//!   L ahead; linearised in the lateral offset e and heading error psi, in
+//!   arc length: e'' + (k2 / (k1 L)) e' + ((2 k2 - k1) / (k1 L^2)) e = 0,
+//!   stable for every L > 0 whenever k2 > k1 / 2 > 0, which the paper's
+//!   condition k2 > 2 k1 > 0 implies (damping 0.67 for k1 = 0.4, k2 = 1.2,
+//!   independent of speed). On an arc the feedforward supplies the
+//!   curvature, so the equilibrium e = psi = 0 is kept; with the goal on
+//!   the route itself the law steered away from a corner first (to reach a
+//!   turned pose it comes from outside) and cut it by 0.38-0.60 m.
+//! * Near the end (the goal at the last via point) and before a corner left
+//!   sharp, the goal is the route's own point as before, its heading the
+//!   chord [`HEADING_LEAD_M`] on.
+//!
+//! The drive sign is locked to the direction (the printed v >= 0 of (11)).
+//! The tracker is done when the goal sits at the last via point and the
+//! vehicle is within via_tolerance_m of it; the FSM then hands over to
 //! configuration control.
 
 use super::nav::NavVars;
@@ -23,9 +43,6 @@ use super::profile::{self, Profile, Route};
 use super::{Command, ControlError, ControlParams, Direction, Limiter, Pose2, pose_finite};
 use serde::Serialize;
 use shared::geometry::{point_segment, wrap};
-
-/// The goal starts this far along the path ahead of the vehicle's projection.
-pub const START_LEAD_M: f64 = 0.1;
 
 /// The goal's heading looks this far ahead along the path.
 pub const HEADING_LEAD_M: f64 = 0.3;

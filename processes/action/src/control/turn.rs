@@ -9,7 +9,9 @@
 //!
 //! Steering: delta = -sign(e) 0.95 delta_max for a heading error e (a
 //! positive e needs theta' > 0, that is sin(delta) < 0 with v > 0); speed
-//! k_turn |e| within [v_min, V_TURN_MPS], the wheel reaching its angle first.
+//! the sweep's ([`turn_speed`]: no point of the body faster than v_max),
+//! braking at profile_decel_mps2 on the wheel's travel left to the
+//! tolerance, at least v_min, the wheel reaching its angle first.
 //! Done within TURN_TOLERANCE_RAD; the path tracker takes the rest. The
 //! action process refuses to turn (reports blocked) while anything the laser
 //! sees or remembers is within [`sweep_radius`] of O_b.
@@ -27,15 +29,33 @@ pub fn sweep_radius(cfg: &VehicleConfig) -> f64 {
     pivot + g.rear_m.hypot(g.width_m / 2.0 + pivot) + 0.1
 }
 
-/// Top wheel speed while turning (the rear swings at about twice O_b's speed).
+/// The wheel speed at which no point of the body (the rear corners, the
+/// fork's tips) moves faster than v_max while pivoting at 0.95 full lock:
+/// the body turns at theta' = v sin(delta) / l about the pivot, and the
+/// farthest point is r_far from it, so v = v_max l / (sin(delta) r_far)
+/// (0.56 m/s for the forklift; 0.4 m/s was a constant before).
+pub fn turn_speed(cfg: &VehicleConfig) -> f64 {
+    let g = &cfg.geometry;
+    let delta = 0.95 * cfg.limits.steer_max_rad;
+    let pivot = g.wheelbase_m / delta.tan();
+    let side = g.width_m / 2.0 + pivot;
+    let r_far = g.rear_m.hypot(side).max((g.front_m + g.fork_length_m).hypot(side));
+    let v = cfg.limits.v_max_mps * g.wheelbase_m / (delta.sin() * r_far);
+    if v.is_finite() && v > 0.0 {
+        v.min(cfg.limits.v_max_mps)
+    } else {
+        cfg.control.v_min_mps
+    }
+}
+
+/// The turn's speed before [`Turn::with_speed`] is given the sweep's.
 pub const V_TURN_MPS: f64 = 0.4;
-/// Wheel speed per radian of heading error.
-pub const K_TURN: f64 = 0.6;
 pub const TURN_TOLERANCE_RAD: f64 = 0.087;
 
 #[derive(Debug, Clone)]
 pub struct Turn {
     heading: f64,
+    v_turn: f64,
     limiter: Limiter,
     reached: bool,
 }
@@ -49,8 +69,18 @@ pub struct TurnOutput {
 
 impl Turn {
     pub fn new(heading: f64) -> Self {
+        Self::with_speed(heading, V_TURN_MPS)
+    }
+
+    /// A turn at most at `v_turn` (see [`turn_speed`]).
+    pub fn with_speed(heading: f64, v_turn: f64) -> Self {
         Self {
             heading,
+            v_turn: if v_turn.is_finite() && v_turn > 0.0 {
+                v_turn
+            } else {
+                V_TURN_MPS
+            },
             limiter: Limiter::new(),
             reached: false,
         }
@@ -85,11 +115,17 @@ impl Turn {
                 error_rad: e,
             };
         }
+        let delta = 0.95 * p.steer_max_rad;
+        // The wheel's travel left to the tolerance, and the speed that stops
+        // in it at profile_decel_mps2 (a trapezoid on the angle left).
+        let left = (e.abs() - TURN_TOLERANCE_RAD).max(0.0) * p.wheelbase_m / delta.sin().max(1e-3);
+        let want =
+            super::profile::stopping_speed(left, p.profile_decel_mps2, p.v_min_mps, self.v_turn);
         let raw = Command {
             // `limit`: a speed limit below v_min (a command's) is the cap,
             // where `clamp` panicked (hole 9 of issue 11).
-            v_mps: limit(K_TURN * e.abs(), p.v_min_mps, V_TURN_MPS.min(p.v_max_mps)),
-            steer_rad: -e.signum() * 0.95 * p.steer_max_rad,
+            v_mps: limit(want, p.v_min_mps, self.v_turn.min(p.v_max_mps)),
+            steer_rad: -e.signum() * delta,
         };
         TurnOutput {
             command: self.limiter.apply_steer_first(raw, measured_steer, p, dt),
