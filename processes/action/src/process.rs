@@ -237,9 +237,10 @@ impl ActionCore {
                 fork_m = Some(*height_m);
                 Active::Fork(*height_m)
             }
-            ActionGoal::Turn { heading } => {
-                Active::Turn(crate::control::turn::Turn::with_speed(*heading, self.turn_v_mps))
-            }
+            ActionGoal::Turn { heading } => Active::Turn(crate::control::turn::Turn::with_speed(
+                *heading,
+                self.turn_v_mps,
+            )),
             ActionGoal::Configuration { goal, direction } => {
                 Active::Config(ConfigurationControl::new(*goal, *direction))
             }

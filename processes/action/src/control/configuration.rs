@@ -237,7 +237,10 @@ pub fn dock_profile(p: &ControlParams, c: Command, left_m: f64, wheel: f64) -> C
         return c;
     }
     Command {
-        v_mps: (u / cos).min(p.v_max_mps).max(c.v_mps.abs()).copysign(c.v_mps),
+        v_mps: (u / cos)
+            .min(p.v_max_mps)
+            .max(c.v_mps.abs())
+            .copysign(c.v_mps),
         ..c
     }
 }

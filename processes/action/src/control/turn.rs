@@ -39,7 +39,10 @@ pub fn turn_speed(cfg: &VehicleConfig) -> f64 {
     let delta = 0.95 * cfg.limits.steer_max_rad;
     let pivot = g.wheelbase_m / delta.tan();
     let side = g.width_m / 2.0 + pivot;
-    let r_far = g.rear_m.hypot(side).max((g.front_m + g.fork_length_m).hypot(side));
+    let r_far = g
+        .rear_m
+        .hypot(side)
+        .max((g.front_m + g.fork_length_m).hypot(side));
     let v = cfg.limits.v_max_mps * g.wheelbase_m / (delta.sin() * r_far);
     if v.is_finite() && v > 0.0 {
         v.min(cfg.limits.v_max_mps)
