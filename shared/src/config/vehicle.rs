@@ -628,9 +628,26 @@ mod tests {
         );
         let e = err("mission.v_dock_mps", "0.01");
         assert!(
-            e.contains(":118: key `mission.v_dock_mps`: must be within control.v_min_mps"),
+            e.contains(":120: key `mission.v_dock_mps`: must be within control.v_min_mps"),
             "{e}"
         );
+    }
+
+    /// Issue 14's keys: a profile braking harder than the limiter can, or a
+    /// negative cut, is refused with file and key.
+    #[test]
+    fn the_speed_profile_keys_are_bounded() {
+        let e = err("control.profile_decel_mps2", "0.9");
+        assert!(
+            e.starts_with("config/vehicle.toml:76: key `control.profile_decel_mps2`: must not exceed limits.accel_max_mps2"),
+            "{e}"
+        );
+        assert!(
+            err("control.profile_decel_mps2", "0.0")
+                .contains(":76: key `control.profile_decel_mps2`")
+        );
+        assert!(err("control.corner_cut_m", "-0.1").contains(":75: key `control.corner_cut_m`"));
+        assert!(err("control.corner_cut_m", "nan").contains("control.corner_cut_m"));
     }
 
     /// Hole 9 (issue 11), `control.rate_hz` above 20 kHz. Before: 1 / rate

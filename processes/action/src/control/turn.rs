@@ -148,7 +148,10 @@ mod tests {
     /// at the steering rate limit.
     fn run(theta0: f64, heading: f64) -> (Pose2, f64, bool) {
         let p = params();
-        let mut t = Turn::new(heading);
+        let mut t = Turn::with_speed(
+            heading,
+            turn_speed(&crate::control::testutil::vehicle_config()),
+        );
         let mut pose = Pose2::new(0.0, 0.0, theta0);
         let mut steer = 0.0;
         let mut travel: f64 = 0.0;
@@ -188,6 +191,23 @@ mod tests {
             top = top.max(o.command.v_mps.abs());
         }
         assert!(top > 0.0 && top <= 0.01, "{top}");
+    }
+
+    /// The sweep's speed: the farthest point of the body at v_max.
+    #[test]
+    fn the_turn_runs_at_the_speed_its_sweep_allows() {
+        let cfg = crate::control::testutil::vehicle_config();
+        let v = turn_speed(&cfg);
+        let g = &cfg.geometry;
+        let delta = 0.95 * cfg.limits.steer_max_rad;
+        let pivot = g.wheelbase_m / delta.tan();
+        let rate = v * delta.sin() / g.wheelbase_m;
+        let corner = rate * g.rear_m.hypot(g.width_m / 2.0 + pivot);
+        assert!((corner - cfg.limits.v_max_mps).abs() < 1e-9, "{corner}");
+        assert!(v > V_TURN_MPS && v < cfg.limits.v_max_mps, "{v}");
+        // Faster than the constant it replaces, and still within the tolerance.
+        let (pose, _, reached) = run(0.0, 3.1);
+        assert!(reached && wrap(pose.theta - 3.1).abs() < TURN_TOLERANCE_RAD + 0.05);
     }
 
     #[test]
