@@ -23,12 +23,12 @@ fn shapes() -> Vec<Shape> {
     vec![
         // Straight: only noise and lag move it off the line.
         ("straight", vec![], (10.0, 0.0), 0.05),
-        // A 90 degree corner: the goal runs ahead by rho ~ v_max / (k1 + 1/k_q)
-        // and the vehicle cuts the corner; it must stay inside the corridor a
-        // planner gives it (vehicle width 1 m: half of it).
-        ("L", vec![(6.0, 0.0)], (6.0, 6.0), 0.5),
+        // A 90 degree corner: rounded within control.corner_cut_m (0.13 m)
+        // and taken at the profile's speed; issue 14's bound (in a 3 m aisle
+        // more is a rack). Before the profile it cut the corner by 0.39 m.
+        ("L", vec![(6.0, 0.0)], (6.0, 6.0), 0.15),
         // One period of a sine, amplitude 1.5 m, via points every metre.
-        ("S", s, (12.0, 0.0), 0.3),
+        ("S", s, (12.0, 0.0), 0.15),
     ]
 }
 
