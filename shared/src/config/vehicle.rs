@@ -712,6 +712,6 @@ mod tests {
         // A mount's key is found by its inline table's line.
         let src = Source::from_text(Path::new(FILE), &text());
         assert_eq!(src.line_of("geometry.lrf_mount.x_m"), 13);
-        assert_eq!(src.line_of("serial.plc.baud"), 92);
+        assert_eq!(src.line_of("serial.plc.baud"), 94);
     }
 }
