@@ -513,6 +513,16 @@ impl VehicleConfig {
                 format!("must not exceed limits.accel_max_mps2 / limits.v_max_mps = {lam_max:.3}"),
             ));
         }
+        // The speed profiles brake at this; the limiter must be able to.
+        if self.control.profile_decel_mps2 > l.accel_max_mps2 {
+            return Err(src.invalid(
+                "control.profile_decel_mps2",
+                format!(
+                    "must not exceed limits.accel_max_mps2 = {}",
+                    l.accel_max_mps2
+                ),
+            ));
+        }
         if self.mission.carry_height_m > l.fork_max_m {
             return Err(src.invalid(
                 "mission.carry_height_m",
@@ -618,9 +628,26 @@ mod tests {
         );
         let e = err("mission.v_dock_mps", "0.01");
         assert!(
-            e.contains(":118: key `mission.v_dock_mps`: must be within control.v_min_mps"),
+            e.contains(":120: key `mission.v_dock_mps`: must be within control.v_min_mps"),
             "{e}"
         );
+    }
+
+    /// Issue 14's keys: a profile braking harder than the limiter can, or a
+    /// negative cut, is refused with file and key.
+    #[test]
+    fn the_speed_profile_keys_are_bounded() {
+        let e = err("control.profile_decel_mps2", "0.9");
+        assert!(
+            e.starts_with("config/vehicle.toml:76: key `control.profile_decel_mps2`: must not exceed limits.accel_max_mps2"),
+            "{e}"
+        );
+        assert!(
+            err("control.profile_decel_mps2", "0.0")
+                .contains(":76: key `control.profile_decel_mps2`")
+        );
+        assert!(err("control.corner_cut_m", "-0.1").contains(":75: key `control.corner_cut_m`"));
+        assert!(err("control.corner_cut_m", "nan").contains("control.corner_cut_m"));
     }
 
     /// Hole 9 (issue 11), `control.rate_hz` above 20 kHz. Before: 1 / rate
@@ -685,6 +712,6 @@ mod tests {
         // A mount's key is found by its inline table's line.
         let src = Source::from_text(Path::new(FILE), &text());
         assert_eq!(src.line_of("geometry.lrf_mount.x_m"), 13);
-        assert_eq!(src.line_of("serial.plc.baud"), 92);
+        assert_eq!(src.line_of("serial.plc.baud"), 94);
     }
 }

@@ -23,6 +23,18 @@
 //! so it inherits the forward law's proof; `phi - pi` is wrapped, which the
 //! printed formula leaves implicit but needs (phi near -pi would give -2 pi).
 //!
+//! # Speed: profiles as time scalings
+//!
+//! The laws are designed on the kinematic model, where a positive scaling
+//! of the speed (v, w) -> lambda (v, w) leaves the path in the plane and
+//! every equilibrium unchanged. Path tracking, docking and the turn use
+//! that to drive at the truck's speed ([`profile`]): path tracking at a
+//! profile along a route with rounded corners (v_max where straight,
+//! slower on arcs, braking for the end), configuration control at the
+//! trapezoid's tail on the distance left instead of k1 rho's decay, the
+//! turn at the speed its sweep allows. Each module's docs say what it
+//! changes and why the paper's stability argument still holds.
+//!
 //! # Collision avoidance: tracking the free-space descent direction
 //!
 //! See [`avoidance`]: a strict descent of (16) stalls in front of an
@@ -42,6 +54,7 @@ pub mod geodesic;
 pub mod nav;
 pub mod obstacles;
 pub mod path;
+pub mod profile;
 pub mod turn;
 
 pub use avoidance::{AvoidOutput, CollisionAvoidance, NavigationFunction, Obstacle};
@@ -169,6 +182,10 @@ pub struct ControlParams {
     pub avoid_margin_m: f64,
     pub ob_margin_m: f64,
     pub fix_gain: f64,
+    /// The rounded route leaves the via points' polyline by at most this.
+    pub corner_cut_m: f64,
+    /// The braking the speed profiles plan with (path, docking, turn).
+    pub profile_decel_mps2: f64,
     pub obstacles: ObstacleParams,
     /// Control period 1 / rate_hz.
     pub period_s: f64,
@@ -197,6 +214,8 @@ impl ControlParams {
             avoid_margin_m: c.avoid_margin_m,
             ob_margin_m: c.ob_margin_m,
             fix_gain: c.fix_gain,
+            corner_cut_m: c.corner_cut_m,
+            profile_decel_mps2: c.profile_decel_mps2,
             obstacles: ObstacleParams {
                 lrf_mount: Pose2::new(m.x_m, m.y_m, m.theta_rad),
                 max_range_m: obstacles::LRF_MAX_RANGE_M,
@@ -226,6 +245,15 @@ impl ControlParams {
                 "control.avoid_lambda_per_s",
                 format!(
                     "must not exceed accel_max / v_max = {lam_max:.3} (the barrier's speed cap must be followable)"
+                ),
+            );
+        }
+        if !(self.profile_decel_mps2 > 0.0 && self.profile_decel_mps2 <= self.accel_max_mps2) {
+            return bad(
+                "control.profile_decel_mps2",
+                format!(
+                    "must be positive and at most limits.accel_max_mps2 = {} (the limiter must follow the profile)",
+                    self.accel_max_mps2
                 ),
             );
         }
