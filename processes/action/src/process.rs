@@ -158,6 +158,9 @@ pub struct ActionCore {
     seq: u64,
     /// When the previous step ran (its dt is the time since).
     last_tick_ns: u64,
+    /// No moving law has run yet in this process: the first one goes on
+    /// from the truck's measured motion ([`Self::continue_from_vehicle`]).
+    resume_pending: bool,
     /// The turn's wheel speed that the sweep allows.
     turn_v_mps: f64,
     /// Body front, fork length, width (the docking bay).
@@ -201,6 +204,7 @@ impl ActionCore {
             active: Active::Idle,
             seq: 0,
             last_tick_ns: 0,
+            resume_pending: true,
             trigger: (shared::msg::source_kind::TICK, 0),
         })
     }
@@ -387,7 +391,8 @@ impl ActionCore {
         // The time since the previous step, within (0, 2 periods]: a step on a
         // pose's arrival comes between periodic ones.
         let period = self.params.period_s;
-        if self.last_tick_ns == 0 {
+        if self.resume_pending && self.limiter().is_some() {
+            self.resume_pending = false;
             self.continue_from_vehicle(now_ns);
         }
         let dt = match self.last_tick_ns {
@@ -488,9 +493,9 @@ impl ActionCore {
     }
 
     /// The running law's limiter (the laws that have one).
-    /// The first step of a process goes on from what the truck does now (the
-    /// PLC's measured speed and steering, if fresh), not from rest: the
-    /// law's limiter and the stop ramp start there. An action process
+    /// The first moving law of a process goes on from what the truck does
+    /// now (the PLC's measured speed and steering, if fresh), not from rest:
+    /// the law's limiter and the stop ramp start there. An action process
     /// restarted while the truck drives then carries on at its speed instead
     /// of braking it to zero and accelerating again; a protective stop ramps
     /// down from that speed. At a first start the truck stands, and this is
@@ -717,6 +722,8 @@ fn run_loop(
     let (mut running, mut status_seq) = (shared::msg::ActionCommand::default(), 0u64);
     let last_step = std::cell::Cell::new(0u64);
     let deadline_ns = cfg.safety.command_deadline_ms.saturating_mul(1_000_000);
+    let started_ns = shared::clock::now_ns();
+    let hold_ns = (cfg.safety.command_refresh_ms + 50).saturating_mul(1_000_000);
     // The last command refused (logged once, not again when republished).
     let (mut refused_seq, mut refused) = (0u64, 0u64);
     let mut last_stop = (ProtectiveStop::None, 0u8);
@@ -787,6 +794,16 @@ fn run_loop(
             let _ = s.try_wait(|_| {});
         }
         let now = shared::clock::now_ns();
+        // A process that has no command yet commands nothing for a while: a
+        // successor's topics deliver their newest samples only when their
+        // publishers next send (the sequencer refreshes every
+        // command_refresh_ms), and an Idle zero meanwhile would brake a truck
+        // that the bridge still drives on the predecessor's last command
+        // (until its own deadline). Past the hold, Idle as before.
+        if fixed.is_none() && running.seq == 0 && refused == 0 && now.saturating_sub(started_ns) < hold_ns
+        {
+            return Ok(());
+        }
         last_step.set(now);
         let (msg, st) = core.tick(now);
         commands.publish(msg)?;

@@ -47,7 +47,7 @@ impl Default for SafetyConfig {
         Self {
             vehicle_deadline_ms: 200,
             command_deadline_ms: 500,
-            command_refresh_ms: 100,
+            command_refresh_ms: 50,
             status_deadline_ms: 500,
             stop_decel_mps2: 0.6,
             field_margin_m: 0.15,
