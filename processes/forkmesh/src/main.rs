@@ -62,6 +62,9 @@ enum Command {
     },
     /// Remove what a killed mesh left behind: dead nodes' resources, stale files.
     Clean,
+    /// Record every topic of the domain into an MCAP file (raw payloads and
+    /// Foxglove channels) until Ctrl-C.
+    Record(recorder::record::RecordArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -104,6 +107,7 @@ fn main() {
         Some(Command::Resume) => operator::press(operator::Button::Resume),
         Some(Command::Watch(args)) => watch::watch(args),
         Some(Command::Clean) => clean(),
+        Some(Command::Record(args)) => record(&args),
         Some(Command::Simulate(args)) => {
             action::offline::simulate(&args).map(|summary| println!("{summary}"))
         }
@@ -165,6 +169,13 @@ fn clean() -> Result<()> {
     let n = shared::ipc::clean_domain(&domain);
     println!("domain {}: removed {n} stale files", domain.prefix);
     Ok(())
+}
+
+fn record(args: &recorder::record::RecordArgs) -> Result<()> {
+    shared::logging::init("recorder");
+    supervisor::die_with_parent();
+    let (_, domain) = load()?;
+    recorder::record::record(&domain, args).map(|_| ())
 }
 
 fn run_process(process: Process) -> Result<()> {
