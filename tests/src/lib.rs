@@ -3,6 +3,8 @@
 //! parallel and never see each other. Dropping a [`TestMesh`] stops every
 //! process it started and removes the domain's files.
 
+pub mod pyenv;
+
 use shared::ipc::{Domain, Mesh};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};

@@ -12,6 +12,10 @@ use shared::msg::*;
 use shared::topics::{self, Topic};
 use shared::validate::{Validate, from_bytes};
 use std::fmt::Debug;
+use std::mem::offset_of;
+
+/// Opens a port of a topic (name, buffer) on a node.
+type OpenPort<P> = fn(&Mesh, &'static str, usize) -> Result<Box<P>, IpcError>;
 
 /// A topic the recorder knows.
 #[derive(Clone, Copy)]
@@ -20,8 +24,11 @@ pub struct Entry {
     pub type_name: &'static str,
     pub size: usize,
     pub buffer: usize,
-    subscribe: fn(&Mesh, &'static str, usize) -> Result<Box<dyn RawSub>, IpcError>,
-    publish: fn(&Mesh, &'static str, usize) -> Result<Box<dyn RawOut>, IpcError>,
+    /// Where the payload's `stamp_ns` and `seq` (u64 each) lie.
+    pub stamp_offset: usize,
+    pub seq_offset: usize,
+    subscribe: OpenPort<dyn RawSub>,
+    publish: OpenPort<dyn RawOut>,
 }
 
 impl std::fmt::Debug for Entry {
@@ -31,7 +38,11 @@ impl std::fmt::Debug for Entry {
 }
 
 impl Entry {
-    fn of<T: Debug + ZeroCopySend + Validate + 'static>(topic: Topic<T>) -> Self {
+    fn of<T: Debug + ZeroCopySend + Validate + 'static>(
+        topic: Topic<T>,
+        stamp_offset: usize,
+        seq_offset: usize,
+    ) -> Self {
         Self {
             name: topic.name,
             // SAFETY: iceoryx2's type name of a payload type; `type_name`
@@ -39,6 +50,8 @@ impl Entry {
             type_name: unsafe { <T as ZeroCopySend>::type_name() },
             size: size_of::<T>(),
             buffer: topic.buffer,
+            stamp_offset,
+            seq_offset,
             subscribe: subscribe::<T>,
             publish: publish::<T>,
         }
@@ -55,26 +68,95 @@ impl Entry {
     pub fn publisher(&self, mesh: &Mesh) -> Result<Box<dyn RawOut>, IpcError> {
         (self.publish)(mesh, self.name, self.buffer)
     }
+
+    /// A payload's `stamp_ns` and `seq`.
+    pub fn header(&self, bytes: &[u8]) -> Option<(u64, u64)> {
+        let u64_at = |at: usize| {
+            let b = bytes.get(at..at + 8)?;
+            Some(u64::from_ne_bytes(b.try_into().ok()?))
+        };
+        Some((u64_at(self.stamp_offset)?, u64_at(self.seq_offset)?))
+    }
 }
 
 /// Every topic of the mesh, in the order of [`shared::topics`].
 pub fn all() -> Vec<Entry> {
     vec![
-        Entry::of(topics::POSE),
-        Entry::of(topics::SCAN),
-        Entry::of(topics::VEHICLE),
-        Entry::of(topics::MOTOR_COMMAND),
-        Entry::of(topics::ACTION_COMMAND),
-        Entry::of(topics::ACTION_STATUS),
-        Entry::of(topics::PALLET),
-        Entry::of(topics::SIM_TRUTH),
-        Entry::of(topics::SIM_FRAME),
-        Entry::of(topics::SIM_CONTROL),
-        Entry::of(topics::TASK_REQUEST),
-        Entry::of(topics::PLAN),
-        Entry::of(topics::SEQUENCER_STATE),
-        Entry::of(topics::OPERATOR),
-        Entry::of(topics::SUPERVISOR_STATUS),
+        Entry::of(
+            topics::POSE,
+            offset_of!(Pose, stamp_ns),
+            offset_of!(Pose, seq),
+        ),
+        Entry::of(
+            topics::SCAN,
+            offset_of!(Scan, stamp_ns),
+            offset_of!(Scan, seq),
+        ),
+        Entry::of(
+            topics::VEHICLE,
+            offset_of!(VehicleState, stamp_ns),
+            offset_of!(VehicleState, seq),
+        ),
+        Entry::of(
+            topics::MOTOR_COMMAND,
+            offset_of!(MotorCommand, stamp_ns),
+            offset_of!(MotorCommand, seq),
+        ),
+        Entry::of(
+            topics::ACTION_COMMAND,
+            offset_of!(ActionCommand, stamp_ns),
+            offset_of!(ActionCommand, seq),
+        ),
+        Entry::of(
+            topics::ACTION_STATUS,
+            offset_of!(ActionStatus, stamp_ns),
+            offset_of!(ActionStatus, seq),
+        ),
+        Entry::of(
+            topics::PALLET,
+            offset_of!(Pallet, stamp_ns),
+            offset_of!(Pallet, seq),
+        ),
+        Entry::of(
+            topics::SIM_TRUTH,
+            offset_of!(SimTruth, stamp_ns),
+            offset_of!(SimTruth, seq),
+        ),
+        Entry::of(
+            topics::SIM_FRAME,
+            offset_of!(Frame, stamp_ns),
+            offset_of!(Frame, seq),
+        ),
+        Entry::of(
+            topics::SIM_CONTROL,
+            offset_of!(SimControl, stamp_ns),
+            offset_of!(SimControl, seq),
+        ),
+        Entry::of(
+            topics::TASK_REQUEST,
+            offset_of!(TaskRequest, stamp_ns),
+            offset_of!(TaskRequest, seq),
+        ),
+        Entry::of(
+            topics::PLAN,
+            offset_of!(Plan, stamp_ns),
+            offset_of!(Plan, seq),
+        ),
+        Entry::of(
+            topics::SEQUENCER_STATE,
+            offset_of!(SequencerState, stamp_ns),
+            offset_of!(SequencerState, seq),
+        ),
+        Entry::of(
+            topics::OPERATOR,
+            offset_of!(OperatorCommand, stamp_ns),
+            offset_of!(OperatorCommand, seq),
+        ),
+        Entry::of(
+            topics::SUPERVISOR_STATUS,
+            offset_of!(SupervisorStatus, stamp_ns),
+            offset_of!(SupervisorStatus, seq),
+        ),
     ]
 }
 
@@ -97,14 +179,6 @@ pub fn select(names: &[String]) -> Result<Vec<Entry>, String> {
                 })
         })
         .collect()
-}
-
-/// The stamp and seq every payload starts with (`stamp_ns`, `seq`: the
-/// first two u64 of every message of [`shared::msg`]).
-pub fn header(bytes: &[u8]) -> Option<(u64, u64)> {
-    let stamp = u64::from_ne_bytes(bytes.get(0..8)?.try_into().ok()?);
-    let seq = u64::from_ne_bytes(bytes.get(8..16)?.try_into().ok()?);
-    Some((stamp, seq))
 }
 
 /// A subscriber handing out raw payload bytes.
@@ -310,12 +384,18 @@ mod tests {
     }
 
     #[test]
-    fn the_header_is_stamp_and_seq() {
-        let mut b = vec![0u8; 16];
+    fn the_header_is_each_payloads_stamp_and_seq() {
+        let all = all();
+        let command = all
+            .iter()
+            .find(|e| e.name == topics::MOTOR_COMMAND.name)
+            .unwrap();
+        let mut b = vec![0u8; size_of::<MotorCommand>()];
+        let seq = offset_of!(MotorCommand, seq);
         b[..8].copy_from_slice(&7u64.to_ne_bytes());
-        b[8..].copy_from_slice(&9u64.to_ne_bytes());
-        assert_eq!(header(&b), Some((7, 9)));
-        assert_eq!(header(&b[..10]), None);
+        b[seq..seq + 8].copy_from_slice(&9u64.to_ne_bytes());
+        assert_eq!(command.header(&b), Some((7, 9)));
+        assert_eq!(command.header(&b[..10]), None);
     }
 
     #[test]

@@ -213,7 +213,10 @@ pub fn fsm(s: &SequencerState, wall_ns: u64, previous: Option<u64>) -> Option<Na
         Ok(SeqState::CollisionAvoidance | SeqState::Paused) => level::WARNING,
         _ => level::INFO,
     };
-    let mut message = format!("{from} -> {state} (task {}, step {})", s.task_id, s.step_index);
+    let mut message = format!(
+        "{from} -> {state} (task {}, step {})",
+        s.task_id, s.step_index
+    );
     if !reason.is_empty() {
         message += &format!(": {reason}");
     }
@@ -224,7 +227,13 @@ fn color(r: f64, g: f64, b: f64, a: f64) -> Value {
     json!({ "r": r, "g": g, "b": b, "a": a })
 }
 
-fn entity(wall_ns: u64, id: &str, lines: Vec<Value>, cubes: Vec<Value>, texts: Vec<Value>) -> Value {
+fn entity(
+    wall_ns: u64,
+    id: &str,
+    lines: Vec<Value>,
+    cubes: Vec<Value>,
+    texts: Vec<Value>,
+) -> Value {
     json!({
         "timestamp": time(wall_ns),
         "frame_id": MAP_FRAME,
@@ -310,7 +319,8 @@ pub fn schema(name: &str) -> Value {
     let time = json!({ "type": "object", "properties": {
         "sec": { "type": "integer", "minimum": 0 }, "nsec": { "type": "integer", "minimum": 0 } } });
     let vec3 = json!({ "type": "object", "properties": { "x": num, "y": num, "z": num } });
-    let quat = json!({ "type": "object", "properties": { "x": num, "y": num, "z": num, "w": num } });
+    let quat =
+        json!({ "type": "object", "properties": { "x": num, "y": num, "z": num, "w": num } });
     let pose = json!({ "type": "object", "properties": { "position": vec3, "orientation": quat } });
     let string = json!({ "type": "string" });
     let props = match name {
@@ -397,7 +407,10 @@ mod tests {
         };
         f.pixels[shared::msg::FRAME_WIDTH * 4 + 8] = 200;
         let j = image(&f, 0, 4).json;
-        assert_eq!((j["width"].as_u64(), j["height"].as_u64()), (Some(160), Some(120)));
+        assert_eq!(
+            (j["width"].as_u64(), j["height"].as_u64()),
+            (Some(160), Some(120))
+        );
         let data = base64::engine::general_purpose::STANDARD
             .decode(j["data"].as_str().unwrap())
             .unwrap();
@@ -415,7 +428,12 @@ mod tests {
             ..SequencerState::default()
         };
         let first = fsm(&s, 0, None).expect("the first sample is logged");
-        assert!(first.json["message"].as_str().unwrap().starts_with("planning -> path-tracking"));
+        assert!(
+            first.json["message"]
+                .as_str()
+                .unwrap()
+                .starts_with("planning -> path-tracking")
+        );
         assert_eq!(first.json["level"], level::INFO);
         assert!(fsm(&s, 0, Some(3)).is_none());
         s.state = SeqState::Fault as u8;

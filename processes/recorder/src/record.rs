@@ -43,6 +43,8 @@ pub struct RecordArgs {
 pub struct Recorded {
     pub messages: BTreeMap<String, u64>,
     pub refused: u64,
+    /// Samples not written because the writer was too far behind.
+    pub dropped: u64,
     pub seconds: f64,
 }
 
@@ -89,6 +91,8 @@ fn add_channels<W: std::io::Write + std::io::Seek>(
         let meta = BTreeMap::from([
             ("type_name".to_string(), e.type_name.to_string()),
             ("size".to_string(), e.size.to_string()),
+            ("stamp_offset".to_string(), e.stamp_offset.to_string()),
+            ("seq_offset".to_string(), e.seq_offset.to_string()),
         ]);
         raw.push(w.add_channel(schema, e.name, RAW_ENCODING, &meta)?);
     }
@@ -111,8 +115,8 @@ pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
     if let Some(dir) = args.output.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
     }
-    let file = File::create(&args.output)
-        .with_context(|| format!("create {}", args.output.display()))?;
+    let file =
+        File::create(&args.output).with_context(|| format!("create {}", args.output.display()))?;
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("")
@@ -131,17 +135,24 @@ pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
         guards.push(waitset.attach_notification(s.listener())?);
     }
     let _tick = waitset.attach_interval(Duration::from_millis(100))?;
-    let clock = WallClock::now();
-    let mut natives = Natives::new(NativeOptions {
+    let natives = Natives::new(NativeOptions {
         image_scale: if args.no_images {
             0
         } else {
             usize::from(args.image_scale)
         },
     });
-    let mut recorded = Recorded::default();
-    let mut buffer = Vec::new();
-    let mut error: Option<anyhow::Error> = None;
+    let queue = Queue::default();
+    let (tx, rx) = std::sync::mpsc::channel::<Taken>();
+    let writer_entries = entries.clone();
+    let output = args.output.clone();
+    let writer = {
+        let queue = queue.clone();
+        std::thread::Builder::new()
+            .name("mcap-writer".into())
+            .spawn(move || write_all(w, &channels, &writer_entries, natives, rx, &queue, &output))
+            .context("start the writer thread")?
+    };
     let start = Instant::now();
     tracing::info!(
         "recording {} topics of domain {} into {}",
@@ -149,54 +160,28 @@ pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
         domain.prefix,
         args.output.display()
     );
-    let mut take = |w: &mut mcap::Writer<BufWriter<File>>| -> Result<()> {
+    let mut buffer = Vec::new();
+    let mut dropped = 0u64;
+    let mut error: Option<anyhow::Error> = None;
+    let mut take = || -> Result<()> {
         for (i, sub) in subs.iter().enumerate() {
             let _ = sub.listener().try_wait(|_| {});
-            let entry = &entries[i];
-            let mut failed = None;
             sub.drain(&mut buffer, &mut |bytes| {
-                if failed.is_some() {
+                if !queue.admit(bytes.len()) {
+                    dropped += 1;
                     return;
                 }
-                let log_time = wall_ns();
-                let (stamp, seq) = catalog::header(bytes).unwrap_or((0, 0));
-                let header = MessageHeader {
-                    channel_id: channels.raw[i],
-                    sequence: seq as u32,
-                    log_time,
-                    publish_time: if stamp == 0 { log_time } else { clock.wall(stamp) },
-                };
-                if let Err(e) = w.write_to_known_channel(&header, bytes) {
-                    failed = Some(e);
-                    return;
-                }
-                *recorded.messages.entry(entry.name.to_string()).or_default() += 1;
-                for n in natives.convert(entry.name, bytes, |s| clock.wall(s)) {
-                    let Some(&channel_id) = channels.native.get(n.topic) else {
-                        continue;
-                    };
-                    let header = MessageHeader {
-                        channel_id,
-                        sequence: seq as u32,
-                        log_time,
-                        publish_time: header.publish_time,
-                    };
-                    let data = n.json.to_string();
-                    if let Err(e) = w.write_to_known_channel(&header, data.as_bytes()) {
-                        failed = Some(e);
-                        return;
-                    }
-                    *recorded.messages.entry(n.topic.to_string()).or_default() += 1;
-                }
+                let _ = tx.send(Taken {
+                    index: i,
+                    log_time: wall_ns(),
+                    bytes: bytes.to_vec(),
+                });
             })?;
-            if let Some(e) = failed {
-                return Err(e).context("write the recording");
-            }
         }
         Ok(())
     };
     let run = waitset.wait_and_process(|_| {
-        if let Err(e) = take(&mut w) {
+        if let Err(e) = take() {
             error = Some(e);
             return CallbackProgression::Stop;
         }
@@ -209,20 +194,22 @@ pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
             CallbackProgression::Continue
         }
     });
+    // What arrived since the last wake-up goes in too.
+    if error.is_none()
+        && let Err(e) = take()
+    {
+        error = Some(e);
+    }
     if let Ok(r) = run
         && terminates(r)
     {
         tracing::debug!("recorder: termination requested");
     }
-    // What arrived since the last wake-up goes in too.
-    if error.is_none()
-        && let Err(e) = take(&mut w)
-    {
-        error = Some(e);
-    }
-    w.finish()
-        .with_context(|| format!("finish {}", args.output.display()))?;
-    recorded.refused = natives.refused;
+    drop(tx);
+    let mut recorded = writer
+        .join()
+        .map_err(|_| anyhow::anyhow!("the writer thread panicked"))??;
+    recorded.dropped = dropped;
     recorded.seconds = start.elapsed().as_secs_f64();
     if let Some(e) = error {
         return Err(e);
@@ -230,11 +217,102 @@ pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
     run.context("the recorder's wait set")?;
     let total: u64 = recorded.messages.values().sum();
     tracing::info!(
-        "recorded {total} messages in {:.1} s into {} ({} refused by the checks)",
+        "recorded {total} messages in {:.1} s into {} ({} refused by the checks, {} dropped: writer behind)",
         recorded.seconds,
         args.output.display(),
-        recorded.refused
+        recorded.refused,
+        recorded.dropped
     );
+    Ok(recorded)
+}
+
+/// A sample taken off the mesh, on its way to the writer thread.
+struct Taken {
+    index: usize,
+    log_time: u64,
+    bytes: Vec<u8>,
+}
+
+/// Most bytes waiting for the writer: past this the recorder drops (and
+/// counts) samples rather than grow without bound.
+pub const QUEUE_MAX_BYTES: usize = 64 << 20;
+
+/// The bytes between the subscriber loop and the writer thread.
+#[derive(Clone, Default)]
+struct Queue(std::sync::Arc<std::sync::atomic::AtomicUsize>);
+
+impl Queue {
+    fn admit(&self, n: usize) -> bool {
+        use std::sync::atomic::Ordering;
+        if self.0.load(Ordering::Relaxed) + n > QUEUE_MAX_BYTES {
+            return false;
+        }
+        self.0.fetch_add(n, Ordering::Relaxed);
+        true
+    }
+
+    fn release(&self, n: usize) {
+        self.0.fetch_sub(n, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+/// The writer thread: raw payload, then its Foxglove messages, per sample;
+/// compression happens here, off the subscriber loop.
+fn write_all(
+    mut w: mcap::Writer<BufWriter<File>>,
+    channels: &Channels,
+    entries: &[Entry],
+    mut natives: Natives,
+    rx: std::sync::mpsc::Receiver<Taken>,
+    queue: &Queue,
+    output: &std::path::Path,
+) -> Result<Recorded> {
+    let clock = WallClock::now();
+    let mut recorded = Recorded::default();
+    let mut failed = None;
+    for t in rx {
+        queue.release(t.bytes.len());
+        if failed.is_some() {
+            continue;
+        }
+        let name = entries[t.index].name;
+        let (stamp, seq) = entries[t.index].header(&t.bytes).unwrap_or((0, 0));
+        let header = MessageHeader {
+            channel_id: channels.raw[t.index],
+            sequence: seq as u32,
+            log_time: t.log_time,
+            publish_time: if stamp == 0 {
+                t.log_time
+            } else {
+                clock.wall(stamp)
+            },
+        };
+        if let Err(e) = w.write_to_known_channel(&header, &t.bytes) {
+            failed = Some(e);
+            continue;
+        }
+        *recorded.messages.entry(name.to_string()).or_default() += 1;
+        for n in natives.convert(name, &t.bytes, |s| clock.wall(s)) {
+            let Some(&channel_id) = channels.native.get(n.topic) else {
+                continue;
+            };
+            let header = MessageHeader {
+                channel_id,
+                ..header
+            };
+            if let Err(e) = w.write_to_known_channel(&header, n.json.to_string().as_bytes()) {
+                failed = Some(e);
+                break;
+            }
+            *recorded.messages.entry(n.topic.to_string()).or_default() += 1;
+        }
+    }
+    recorded.refused = natives.refused;
+    let finished = w.finish();
+    if let Some(e) = failed {
+        return Err(e).context(format!("write {}", output.display()));
+    }
+    finished.with_context(|| format!("finish {}", output.display()))?;
     Ok(recorded)
 }
 
