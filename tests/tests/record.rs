@@ -186,4 +186,145 @@ fn a_recorded_mission_reads_back_with_every_channel_its_rates_scans_and_poses() 
         "{fsm:?}"
     );
     assert_eq!(json["camera"], serde_json::json!([[160, 120, "mono8"]]));
+
+    replay_drives_the_action_process_as_recorded(&file);
 }
+
+/// Replay the recorded inputs of the action process (pose, scan, vehicle,
+/// action command) into a fresh domain that runs only it: its motor
+/// commands are the recorded ones. A command is matched by what it was
+/// computed on: its source kind and its source stamp (moved by the replay's
+/// shift), which is the newest of the fix's and the vehicle state's, so
+/// within one vehicle period ([`MATCH_NS`]): in a replay a vehicle sample
+/// (40 Hz) may arrive just before or just after the fix it followed or
+/// preceded in the recording. The set-points agree within
+/// [`V_TOLERANCE_MPS`] and [`STEER_TOLERANCE_RAD`], not exactly, for that
+/// reason and because the action process predicts the pose to the instant
+/// it computes and steps its rate limits by the time since its last step:
+/// wall-clock intervals, which a replay reproduces to within its timing
+/// error, not to the nanosecond.
+fn replay_drives_the_action_process_as_recorded(file: &Path) {
+    use shared::msg::{MotorCommand, source_kind};
+    let all = recorder::catalog::all();
+    let motor = all
+        .iter()
+        .find(|e| e.name == topics::MOTOR_COMMAND.name)
+        .unwrap();
+    let recorded: Vec<MotorCommand> = recorder::replay::read(file, std::slice::from_ref(motor))
+        .unwrap()
+        .iter()
+        .map(|m| shared::validate::from_bytes::<MotorCommand>(&m.bytes).unwrap())
+        .collect();
+    let recorded_poses: BTreeMap<u64, u64> = recorder::replay::read(
+        file,
+        &all.iter()
+            .filter(|e| e.name == topics::POSE.name)
+            .copied()
+            .collect::<Vec<_>>(),
+    )
+    .unwrap()
+    .iter()
+    .map(|m| shared::validate::from_bytes::<shared::msg::Pose>(&m.bytes).unwrap())
+    .map(|p| (p.seq, p.stamp_ns))
+    .collect();
+
+    let mut r = TestMesh::new("replay");
+    r.spawn("action");
+    let observer = r.observer();
+    let commands = observer.subscriber(topics::MOTOR_COMMAND).unwrap();
+    let poses = observer.subscriber(topics::POSE).unwrap();
+    let status = observer.subscriber(topics::ACTION_STATUS).unwrap();
+    assert!(
+        wait_until(Duration::from_secs(20), || status.latest().unwrap()).is_some(),
+        "the action process did not start\n{}",
+        r.logs()
+    );
+    let f = file.to_str().unwrap();
+    r.spawn_args(
+        "replay",
+        &[
+            "replay",
+            f,
+            "--topics",
+            "resource/pose",
+            "resource/scan",
+            "resource/vehicle",
+            "sequencer/action_command",
+        ],
+    );
+    let mut replayed = Vec::new();
+    let mut shift: Option<i64> = None;
+    let exit = loop {
+        replayed.extend(commands.drain().unwrap());
+        for p in poses.drain().unwrap() {
+            if let Some(&s) = recorded_poses.get(&p.seq) {
+                shift.get_or_insert(p.stamp_ns as i64 - s as i64);
+            }
+        }
+        if let Some(s) = r.wait_exit("replay", Duration::from_millis(2)) {
+            break s;
+        }
+    };
+    replayed.extend(commands.drain().unwrap());
+    assert!(exit.success(), "the replay: {exit}\n{}", r.logs());
+    let shift = shift.expect("a replayed pose");
+    // Commands on an input, from the first the recording holds (the
+    // recorded action process started after the pose and the scan did;
+    // the replayed one computes on the first replayed fix).
+    let first = recorded
+        .iter()
+        .map(|o| o.source_stamp_ns)
+        .filter(|&s| s > 0)
+        .min()
+        .unwrap();
+    let computed: Vec<&MotorCommand> = replayed
+        .iter()
+        .filter(|c| c.source_kind != source_kind::TICK)
+        .filter(|c| (c.source_stamp_ns as i64 - shift) as u64 + MATCH_NS >= first)
+        .collect();
+    let (mut matched, mut worst_v, mut worst_steer) = (0, 0.0f64, 0.0f64);
+    for c in &computed {
+        let source = (c.source_stamp_ns as i64 - shift) as u64;
+        let nearest = recorded
+            .iter()
+            .filter(|o| o.source_kind == c.source_kind)
+            .min_by_key(|o| o.source_stamp_ns.abs_diff(source))
+            .filter(|o| o.source_stamp_ns.abs_diff(source) <= MATCH_NS);
+        if let Some(o) = nearest {
+            matched += 1;
+            assert_eq!(c.mode, o.mode, "mode of the command on {source}");
+            worst_v = worst_v.max((c.v_mps - o.v_mps).abs());
+            worst_steer = worst_steer.max((c.steer_rad - o.steer_rad).abs());
+        }
+    }
+    let moving = computed.iter().filter(|c| c.v_mps.abs() > 0.05).count();
+    eprintln!(
+        "replay: {} commands seen, {} computed on an input, {matched} matched, {moving} moving; \
+         worst |dv| {worst_v:.4} m/s, |dsteer| {worst_steer:.4} rad",
+        replayed.len(),
+        computed.len()
+    );
+    eprintln!(
+        "{}",
+        r.log("replay")
+            .lines()
+            .filter(|l| l.contains("replayed"))
+            .collect::<String>()
+    );
+    assert!(moving > 10, "the replayed commands drive: {moving}");
+    assert!(
+        matched as f64 >= 0.9 * computed.len() as f64,
+        "{matched} of {} commands match a recorded one",
+        computed.len()
+    );
+    assert!(worst_v <= V_TOLERANCE_MPS, "|dv| {worst_v}");
+    assert!(worst_steer <= STEER_TOLERANCE_RAD, "|dsteer| {worst_steer}");
+}
+
+/// See [`replay_drives_the_action_process_as_recorded`]: one vehicle
+/// period (25 ms) and a margin for the replay's timing error.
+const MATCH_NS: u64 = 30_000_000;
+const V_TOLERANCE_MPS: f64 = 0.03;
+/// Three runs on a 2-core VM (debug build, under load) gave a worst
+/// |dv| of 0.007-0.016 m/s and |dsteer| of 0.027-0.049 rad.
+const STEER_TOLERANCE_RAD: f64 = 0.1;

@@ -65,6 +65,9 @@ enum Command {
     /// Record every topic of the domain into an MCAP file (raw payloads and
     /// Foxglove channels) until Ctrl-C.
     Record(recorder::record::RecordArgs),
+    /// Publish a recording's raw topics into the domain with their recorded
+    /// timing (stamps moved to now).
+    Replay(recorder::replay::ReplayArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -108,6 +111,7 @@ fn main() {
         Some(Command::Watch(args)) => watch::watch(args),
         Some(Command::Clean) => clean(),
         Some(Command::Record(args)) => record(&args),
+        Some(Command::Replay(args)) => replay(&args),
         Some(Command::Simulate(args)) => {
             action::offline::simulate(&args).map(|summary| println!("{summary}"))
         }
@@ -176,6 +180,12 @@ fn record(args: &recorder::record::RecordArgs) -> Result<()> {
     supervisor::die_with_parent();
     let (_, domain) = load()?;
     recorder::record::record(&domain, args).map(|_| ())
+}
+
+fn replay(args: &recorder::replay::ReplayArgs) -> Result<()> {
+    shared::logging::init("replay");
+    let (_, domain) = load()?;
+    recorder::replay::replay(&domain, args).map(|_| ())
 }
 
 fn run_process(process: Process) -> Result<()> {

@@ -27,6 +27,9 @@ pub struct Entry {
     /// Where the payload's `stamp_ns` and `seq` (u64 each) lie.
     pub stamp_offset: usize,
     pub seq_offset: usize,
+    /// Where its CLOCK_MONOTONIC instants lie (u64 ns: stamps, deadlines),
+    /// which a replay moves to its own time ([`Entry::restamp`]).
+    pub times: &'static [usize],
     subscribe: OpenPort<dyn RawSub>,
     publish: OpenPort<dyn RawOut>,
 }
@@ -42,6 +45,7 @@ impl Entry {
         topic: Topic<T>,
         stamp_offset: usize,
         seq_offset: usize,
+        times: &'static [usize],
     ) -> Self {
         Self {
             name: topic.name,
@@ -52,6 +56,7 @@ impl Entry {
             buffer: topic.buffer,
             stamp_offset,
             seq_offset,
+            times,
             subscribe: subscribe::<T>,
             publish: publish::<T>,
         }
@@ -67,6 +72,20 @@ impl Entry {
 
     pub fn publisher(&self, mesh: &Mesh) -> Result<Box<dyn RawOut>, IpcError> {
         (self.publish)(mesh, self.name, self.buffer)
+    }
+
+    /// Move every instant of a payload by `shift_ns` (0, unset, stays 0):
+    /// recorded inputs look fresh to a process that checks their age.
+    pub fn restamp(&self, bytes: &mut [u8], shift_ns: i64) {
+        for &at in self.times {
+            let Some(b) = bytes.get_mut(at..at + 8) else {
+                continue;
+            };
+            let t = u64::from_ne_bytes(b.try_into().unwrap_or([0; 8]));
+            if t != 0 {
+                b.copy_from_slice(&t.saturating_add_signed(shift_ns).to_ne_bytes());
+            }
+        }
     }
 
     /// A payload's `stamp_ns` and `seq`.
@@ -86,76 +105,106 @@ pub fn all() -> Vec<Entry> {
             topics::POSE,
             offset_of!(Pose, stamp_ns),
             offset_of!(Pose, seq),
+            &[offset_of!(Pose, stamp_ns)],
         ),
         Entry::of(
             topics::SCAN,
             offset_of!(Scan, stamp_ns),
             offset_of!(Scan, seq),
+            &[offset_of!(Scan, stamp_ns)],
         ),
         Entry::of(
             topics::VEHICLE,
             offset_of!(VehicleState, stamp_ns),
             offset_of!(VehicleState, seq),
+            &[
+                offset_of!(VehicleState, stamp_ns),
+                offset_of!(VehicleState, command_stamp_ns),
+                offset_of!(VehicleState, command_source_stamp_ns),
+                offset_of!(VehicleState, command_written_ns),
+            ],
         ),
         Entry::of(
             topics::MOTOR_COMMAND,
             offset_of!(MotorCommand, stamp_ns),
             offset_of!(MotorCommand, seq),
+            &[
+                offset_of!(MotorCommand, stamp_ns),
+                offset_of!(MotorCommand, source_stamp_ns),
+                offset_of!(MotorCommand, source_received_ns),
+            ],
         ),
         Entry::of(
             topics::ACTION_COMMAND,
             offset_of!(ActionCommand, stamp_ns),
             offset_of!(ActionCommand, seq),
+            &[
+                offset_of!(ActionCommand, stamp_ns),
+                offset_of!(ActionCommand, deadline_ns),
+            ],
         ),
         Entry::of(
             topics::ACTION_STATUS,
             offset_of!(ActionStatus, stamp_ns),
             offset_of!(ActionStatus, seq),
+            &[offset_of!(ActionStatus, stamp_ns)],
         ),
         Entry::of(
             topics::PALLET,
             offset_of!(Pallet, stamp_ns),
             offset_of!(Pallet, seq),
+            &[
+                offset_of!(Pallet, stamp_ns),
+                offset_of!(Pallet, frame_stamp_ns),
+            ],
         ),
         Entry::of(
             topics::SIM_TRUTH,
             offset_of!(SimTruth, stamp_ns),
             offset_of!(SimTruth, seq),
+            &[offset_of!(SimTruth, stamp_ns)],
         ),
         Entry::of(
             topics::SIM_FRAME,
             offset_of!(Frame, stamp_ns),
             offset_of!(Frame, seq),
+            &[offset_of!(Frame, stamp_ns)],
         ),
         Entry::of(
             topics::SIM_CONTROL,
             offset_of!(SimControl, stamp_ns),
             offset_of!(SimControl, seq),
+            &[offset_of!(SimControl, stamp_ns)],
         ),
         Entry::of(
             topics::TASK_REQUEST,
             offset_of!(TaskRequest, stamp_ns),
             offset_of!(TaskRequest, seq),
+            &[offset_of!(TaskRequest, stamp_ns)],
         ),
         Entry::of(
             topics::PLAN,
             offset_of!(Plan, stamp_ns),
             offset_of!(Plan, seq),
+            &[offset_of!(Plan, stamp_ns)],
         ),
         Entry::of(
             topics::SEQUENCER_STATE,
             offset_of!(SequencerState, stamp_ns),
             offset_of!(SequencerState, seq),
+            &[offset_of!(SequencerState, stamp_ns)],
         ),
         Entry::of(
             topics::OPERATOR,
             offset_of!(OperatorCommand, stamp_ns),
             offset_of!(OperatorCommand, seq),
+            &[offset_of!(OperatorCommand, stamp_ns)],
         ),
         Entry::of(
             topics::SUPERVISOR_STATUS,
             offset_of!(SupervisorStatus, stamp_ns),
             offset_of!(SupervisorStatus, seq),
+            &[offset_of!(SupervisorStatus, stamp_ns)],
         ),
     ]
 }
@@ -396,6 +445,13 @@ mod tests {
         b[seq..seq + 8].copy_from_slice(&9u64.to_ne_bytes());
         assert_eq!(command.header(&b), Some((7, 9)));
         assert_eq!(command.header(&b[..10]), None);
+        command.restamp(&mut b, 5);
+        assert_eq!(command.header(&b), Some((12, 9)), "the seq is no instant");
+        let source = offset_of!(MotorCommand, source_stamp_ns);
+        assert_eq!(b[source..source + 8], [0; 8], "unset stays unset");
+        b[source..source + 8].copy_from_slice(&100u64.to_ne_bytes());
+        command.restamp(&mut b, -40);
+        assert_eq!(b[source..source + 8], 60u64.to_ne_bytes());
     }
 
     #[test]

@@ -6,3 +6,4 @@
 pub mod catalog;
 pub mod foxglove;
 pub mod record;
+pub mod replay;
