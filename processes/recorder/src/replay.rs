@@ -40,7 +40,7 @@ pub fn read(file: &std::path::Path, entries: &[Entry]) -> Result<Vec<RawMessage>
     let data = std::fs::read(file).with_context(|| format!("read {}", file.display()))?;
     let mut out = Vec::new();
     let stream = mcap::MessageStream::new(&data).with_context(|| format!("{}", file.display()))?;
-    let mut checked = std::collections::BTreeMap::new();
+    let mut checked = std::collections::BTreeSet::new();
     for m in stream {
         let m = m.with_context(|| format!("{}", file.display()))?;
         if m.channel.message_encoding != RAW_ENCODING {
@@ -50,7 +50,7 @@ pub fn read(file: &std::path::Path, entries: &[Entry]) -> Result<Vec<RawMessage>
             continue;
         };
         let e = &entries[entry];
-        if !checked.contains_key(&entry) {
+        if checked.insert(entry) {
             let meta = &m.channel.metadata;
             let (type_name, size) = (meta.get("type_name"), meta.get("size"));
             if type_name.map(String::as_str) != Some(e.type_name)
@@ -65,7 +65,6 @@ pub fn read(file: &std::path::Path, entries: &[Entry]) -> Result<Vec<RawMessage>
                     e.describe()
                 );
             }
-            checked.insert(entry, ());
         }
         if m.data.len() != e.size {
             bail!(
