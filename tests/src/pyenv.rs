@@ -1,6 +1,5 @@
 //! The Python environment of the third-party clients and readers (the
-//! device clients of tests/thirdparty, the MCAP reader, the Foxglove
-//! WebSocket client): a virtual environment made once under the target
+//! device clients of tests/thirdparty, the MCAP reader): a virtual environment made once under the target
 //! folder (`<target>/pyenv`, from tests/thirdparty/requirements.txt; PyPI
 //! must be reachable the first time), shared by concurrent tests and test
 //! binaries through a file lock, and remade when the requirements change.
@@ -109,7 +108,7 @@ fn make_env() -> Result<PathBuf, String> {
     run_to_end(
         Command::new(&python).args([
             "-c",
-            "import minimalmodbus, serial, mcap, foxglove_websocket",
+            "import minimalmodbus, serial, mcap",
         ]),
         Duration::from_secs(30),
     )?;
