@@ -1,6 +1,6 @@
 //! The Python environment of the third-party clients and readers (the
-//! device clients of tests/thirdparty, the MCAP reader): a virtual environment made once under the target
-//! folder (`<target>/pyenv`, from tests/thirdparty/requirements.txt; PyPI
+//! device clients of tests/thirdparty, the MCAP reader): a virtual
+//! environment made once under the target folder (`<target>/pyenv`, from tests/thirdparty/requirements.txt; PyPI
 //! must be reachable the first time), shared by concurrent tests and test
 //! binaries through a file lock, and remade when the requirements change.
 
@@ -106,10 +106,7 @@ fn make_env() -> Result<PathBuf, String> {
         Duration::from_secs(600),
     )?;
     run_to_end(
-        Command::new(&python).args([
-            "-c",
-            "import minimalmodbus, serial, mcap",
-        ]),
+        Command::new(&python).args(["-c", "import minimalmodbus, serial, mcap"]),
         Duration::from_secs(30),
     )?;
     let tmp = venv.join(".forkmesh-requirements.tmp");
