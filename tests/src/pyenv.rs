@@ -1,8 +1,9 @@
 //! The Python environment of the third-party clients and readers (the
 //! device clients of tests/thirdparty, the MCAP reader): a virtual
-//! environment made once under the target folder (`<target>/pyenv`, from tests/thirdparty/requirements.txt; PyPI
-//! must be reachable the first time), shared by concurrent tests and test
-//! binaries through a file lock, and remade when the requirements change.
+//! environment made once under the target folder (`<target>/pyenv`, from
+//! tests/thirdparty/requirements.txt; PyPI must be reachable the first
+//! time), shared by concurrent tests and test binaries through a file lock,
+//! and remade when the requirements change.
 
 use crate::repo_root;
 use std::io::Read;
