@@ -67,6 +67,12 @@ enum Command {
         #[command(subcommand)]
         what: BenchWhat,
     },
+    /// Record every topic of the domain into an MCAP file (raw payloads and
+    /// Foxglove channels) until Ctrl-C.
+    Record(recorder::record::RecordArgs),
+    /// Publish a recording's raw topics into the domain with their recorded
+    /// timing (stamps moved to now).
+    Replay(recorder::replay::ReplayArgs),
 }
 
 #[derive(Subcommand)]
@@ -119,6 +125,8 @@ fn main() {
         Some(Command::Bench {
             what: BenchWhat::Mission(args),
         }) => mission::bench::run(args),
+        Some(Command::Record(args)) => record(&args),
+        Some(Command::Replay(args)) => replay(&args),
         Some(Command::Simulate(args)) => {
             action::offline::simulate(&args).map(|summary| println!("{summary}"))
         }
@@ -180,6 +188,19 @@ fn clean() -> Result<()> {
     let n = shared::ipc::clean_domain(&domain);
     println!("domain {}: removed {n} stale files", domain.prefix);
     Ok(())
+}
+
+fn record(args: &recorder::record::RecordArgs) -> Result<()> {
+    shared::logging::init("recorder");
+    supervisor::die_with_parent();
+    let (_, domain) = load()?;
+    recorder::record::record(&domain, args).map(|_| ())
+}
+
+fn replay(args: &recorder::replay::ReplayArgs) -> Result<()> {
+    shared::logging::init("replay");
+    let (_, domain) = load()?;
+    recorder::replay::replay(&domain, args).map(|_| ())
 }
 
 fn run_process(process: Process) -> Result<()> {
