@@ -800,7 +800,10 @@ fn run_loop(
         // command_refresh_ms), and an Idle zero meanwhile would brake a truck
         // that the bridge still drives on the predecessor's last command
         // (until its own deadline). Past the hold, Idle as before.
-        if fixed.is_none() && running.seq == 0 && refused == 0 && now.saturating_sub(started_ns) < hold_ns
+        if fixed.is_none()
+            && running.seq == 0
+            && refused == 0
+            && now.saturating_sub(started_ns) < hold_ns
         {
             return Ok(());
         }
