@@ -235,6 +235,13 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
             })?;
             // Stable running resets the back-off; give it that.
             std::thread::sleep(Duration::from_millis(600));
+            // A trip counts only if the kill caused it: the simulator's
+            // restart starts a tripped PLC, which the bridge re-arms.
+            wait(Duration::from_secs(10), "the PLC armed", || {
+                Ok(truth
+                    .latest()?
+                    .filter(|t| t.plc_status & WATCHDOG_TRIPPED == 0))
+            })?;
             let pid = status
                 .rows()
                 .iter()
