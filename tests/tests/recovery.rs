@@ -85,6 +85,11 @@ fn kill_during(
                 "{process} not back within 30 s\n{}",
                 t.logs()
             );
+            // The truth first, then whether the process is back: a truth
+            // read before a "not back yet" cannot show the successor's
+            // first command (read after, it could, and a successor that goes
+            // on from the measured speed would look like a rise).
+            let tr = truth.latest().unwrap();
             // Back: the restarted process's first output (fresh data flows).
             let back = match process {
                 "plc-bridge" => vehicle
@@ -99,7 +104,7 @@ fn kill_during(
             if back {
                 break;
             }
-            if let Some(tr) = truth.latest().unwrap() {
+            if let Some(tr) = tr {
                 let v = tr.v_mps.abs();
                 match zero_at {
                     None if tr.plc_setpoint_v_mps == 0.0 => {

@@ -60,4 +60,12 @@ mod tests {
     fn the_core_takes_any_valid_input() {
         shared::fuzz::run_for("action commands", 3000, commands);
     }
+
+    /// Found by the property in CI: a first step that went on from a PLC
+    /// state reporting -1.97 m/s and -1.6 rad (beyond the limits) published
+    /// them as a command. The measured motion is clamped to the limits now.
+    #[test]
+    fn a_measured_motion_beyond_the_limits_is_not_commanded() {
+        arbtest::arbtest(commands).seed(0xe132_ba24_0000_0028).run();
+    }
 }

@@ -507,9 +507,12 @@ impl ActionCore {
         else {
             return;
         };
+        // Within the limits: a PLC that reports more (a fault, a wrong
+        // scale) must not become a command.
+        let (v_max, steer_max) = (self.base.v_max_mps, self.base.steer_max_rad);
         let now = Command {
-            v_mps: v.speed_mps,
-            steer_rad: v.steer_rad,
+            v_mps: v.speed_mps.clamp(-v_max, v_max),
+            steer_rad: v.steer_rad.clamp(-steer_max, steer_max),
         };
         if !now.is_finite() {
             return;
