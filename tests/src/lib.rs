@@ -61,18 +61,10 @@ impl TestMesh {
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let devices = dir.join("devices");
-        let set = vec![
-            format!("sim.devices_dir=\"{}\"", devices.display()),
-            format!(
-                "serial.nav200.path=\"{}\"",
-                devices.join("nav200").display()
-            ),
-            format!("serial.lrf.path=\"{}\"", devices.join("lrf").display()),
-            format!("serial.plc.path=\"{}\"", devices.join("plc").display()),
-            // Rendering the camera's view costs a core in debug builds: only
-            // the tests that need it turn it on.
-            "sim.render_camera=false".to_string(),
-        ];
+        let mut set = shared::config::device_overrides(&devices);
+        // Rendering the camera's view costs a core in debug builds: only
+        // the tests that need it turn it on.
+        set.push("sim.render_camera=false".to_string());
         Self {
             name: name.to_string(),
             domain: Domain { prefix },

@@ -119,18 +119,15 @@ impl MeshUnderTest {
         clean_domain(&domain);
         let dir = std::env::temp_dir().join(format!("{prefix}devices"));
         std::fs::create_dir_all(&dir)?;
-        let set = [
-            format!("sim.devices_dir=\"{}\"", dir.display()),
-            format!("serial.nav200.path=\"{}\"", dir.join("nav200").display()),
-            format!("serial.lrf.path=\"{}\"", dir.join("lrf").display()),
-            format!("serial.plc.path=\"{}\"", dir.join("plc").display()),
+        let mut set = shared::config::device_overrides(&dir);
+        set.extend([
             // The PLC's set-points at 1 ms resolution.
             "sim.truth_hz=1000.0".to_string(),
             // Every kill is a first restart after stable running (no
             // back-off), and many kills do not add up to a safe stop.
             "mesh:supervisor.stable_after_s=0.5".to_string(),
             "mesh:supervisor.intensity=10000".to_string(),
-        ];
+        ]);
         let env = vec![
             ("FORKMESH_PREFIX".to_string(), prefix),
             ("FORKMESH_SET".to_string(), set.join(";")),
@@ -346,6 +343,7 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
     // The sequencer's part: the command, refreshed (the action stops without).
     let action_commands = shared::commander::Commander::with_defaults(&m.domain)?;
     let mut first = Latency::new();
+    let debug = std::env::var_os("FM_DEBUG_KILL").is_some();
     let (mut zero_setpoint, mut max_sp_drop, mut max_v_drop) = (0, 0.0f64, 0.0f64);
     for i in 0..kills {
         let status = wait(Duration::from_secs(60), "the mesh to be ready", || {
@@ -383,7 +381,7 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
         while now_ns().saturating_sub(t0) < 1_000_000_000 {
             if let Some(c) = commands.latest()?.filter(|c| c.stamp_ns > t0) {
                 first_ns.get_or_insert(c.stamp_ns - t0);
-                if std::env::var_os("FM_DEBUG_KILL").is_some() && c.stamp_ns - t0 < 400_000_000 {
+                if debug && c.stamp_ns - t0 < 400_000_000 {
                     eprintln!("  +{} v {:.3}", human(c.stamp_ns - t0), c.v_mps);
                 }
             }

@@ -52,6 +52,20 @@ pub fn config_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("config"))
 }
 
+/// FORKMESH_SET entries that put the simulator's device links and the
+/// drivers' serial ports in `dir` (a test's or a tool's own folder, so that
+/// meshes side by side never share a pseudo-terminal).
+pub fn device_overrides(dir: &std::path::Path) -> Vec<String> {
+    let mut set = vec![format!("sim.devices_dir=\"{}\"", dir.display())];
+    for port in ["nav200", "lrf", "plc"] {
+        set.push(format!(
+            "serial.{port}.path=\"{}\"",
+            dir.join(port).display()
+        ));
+    }
+    set
+}
+
 /// A parsed TOML file that remembers its text, so that a semantic error found
 /// after deserializing can still point at a line.
 pub struct Source {

@@ -231,15 +231,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let _ = std::fs::remove_file(&file);
         let prefix = format!("fm_b{}r{k}_", std::process::id());
         let devices = std::env::temp_dir().join(format!("{prefix}devices"));
-        let mut overrides = vec![
-            format!("sim.devices_dir=\"{}\"", devices.display()),
-            format!(
-                "serial.nav200.path=\"{}\"",
-                devices.join("nav200").display()
-            ),
-            format!("serial.lrf.path=\"{}\"", devices.join("lrf").display()),
-            format!("serial.plc.path=\"{}\"", devices.join("plc").display()),
-        ];
+        let mut overrides = shared::config::device_overrides(&devices);
         if !set.is_empty() {
             overrides.insert(0, set.clone());
         }
