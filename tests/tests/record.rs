@@ -13,9 +13,14 @@ use std::time::Duration;
 
 /// Run the reader on `file`; its JSON.
 fn read_back(t: &TestMesh, file: &Path) -> Json {
+    read_with(t, &[file.as_os_str()])
+}
+
+/// Run the reader with these arguments; its JSON.
+fn read_with(t: &TestMesh, args: &[&std::ffi::OsStr]) -> Json {
     let mut cmd = Command::new(python());
     cmd.arg(thirdparty_dir().join("mcap_reader.py"))
-        .arg(file)
+        .args(args)
         .env("PYTHONDONTWRITEBYTECODE", "1")
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -328,3 +333,96 @@ const V_TOLERANCE_MPS: f64 = 0.03;
 /// Three runs on a 2-core VM (debug build, under load) gave a worst
 /// |dv| of 0.007-0.016 m/s and |dsteer| of 0.027-0.049 rad.
 const STEER_TOLERANCE_RAD: f64 = 0.1;
+
+/// `forkmesh up --sim --record FILE`: the recorder is a process of the mesh,
+/// supervised like the others. SIGKILLed, it is restarted and writes the
+/// next segment (FILE's stem.1.mcap) instead of overwriting what its
+/// predecessor left (whose file, with no summary, a reader that scans from
+/// the start still reads up to its torn end); stopped with the mesh, its
+/// segment is complete (the third-party reader opens it by its summary) and
+/// holds the mesh's topics.
+#[test]
+fn up_record_supervises_the_recorder_and_a_restart_writes_the_next_segment() {
+    let mut t = TestMesh::new("record_up");
+    let file = t.dir.join("run.mcap");
+    let next = t.dir.join("run.1.mcap");
+    t.spawn_args("up", &["up", "--sim", "--record", file.to_str().unwrap()]);
+    let obs = t.observer();
+    let sup = obs.subscriber(topics::SUPERVISOR_STATUS).unwrap();
+    let recorder_pid = |s: &shared::msg::SupervisorStatus| {
+        s.rows()
+            .iter()
+            .find(|r| r.name() == "recorder" && r.ready)
+            .map(|r| r.pid)
+    };
+    let all_ready =
+        |s: &shared::msg::SupervisorStatus| s.count > 0 && s.rows().iter().all(|r| r.ready);
+    let first = wait_until(Duration::from_secs(60), || {
+        sup.latest()
+            .unwrap()
+            .filter(all_ready)
+            .and_then(|s| recorder_pid(&s))
+    })
+    .unwrap_or_else(|| panic!("no ready recorder in the mesh\n{}", t.logs()));
+    assert!(
+        file.exists(),
+        "{} not created\n{}",
+        file.display(),
+        t.logs()
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    // SAFETY: kill(2) on a pid the supervisor reported.
+    unsafe {
+        libc::kill(first as i32, libc::SIGKILL);
+    }
+    let second = wait_until(Duration::from_secs(30), || {
+        sup.latest()
+            .unwrap()
+            .and_then(|s| recorder_pid(&s))
+            .filter(|&p| p != first)
+    })
+    .unwrap_or_else(|| panic!("the recorder was not restarted\n{}", t.logs()));
+    assert!(second > 0);
+    assert!(
+        wait_until(Duration::from_secs(10), || next.exists().then_some(())).is_some(),
+        "the restarted recorder did not write {}\n{}",
+        next.display(),
+        t.logs()
+    );
+    assert!(file.exists(), "the first segment is gone");
+    std::thread::sleep(Duration::from_secs(4));
+    t.signal("up", libc::SIGTERM);
+    assert!(
+        t.wait_exit("up", Duration::from_secs(30)).is_some(),
+        "the mesh did not stop\n{}",
+        t.logs()
+    );
+    assert!(
+        !t.dir.join("run.2.mcap").exists(),
+        "one restart, two segments"
+    );
+    let killed = read_with(&t, &["--stream".as_ref(), file.as_os_str()]);
+    assert!(
+        killed["messages"].as_u64() > Some(100),
+        "the killed recorder's segment: {killed}"
+    );
+    let json = read_back(&t, &next);
+    let channels = json["channels"].as_object().unwrap();
+    for topic in [
+        topics::POSE.name,
+        topics::SCAN.name,
+        topics::VEHICLE.name,
+        topics::SIM_TRUTH.name,
+    ] {
+        let c = &channels[topic];
+        assert!(
+            c["count"].as_u64().unwrap_or(0) > 10,
+            "{topic}: {c:?} in the restarted recorder's segment"
+        );
+    }
+    assert!(
+        channels["/pose"]["count"].as_u64() > Some(10),
+        "{:?}",
+        channels["/pose"]
+    );
+}

@@ -4,6 +4,7 @@
 //! process was built from the same message layouts.
 
 mod args;
+mod chaos;
 mod drive;
 mod mission;
 mod operator;
@@ -73,6 +74,11 @@ enum Command {
     /// Publish a recording's raw topics into the domain with their recorded
     /// timing (stamps moved to now).
     Replay(recorder::replay::ReplayArgs),
+    /// Run missions on the simulated vehicle while seeded random faults hit
+    /// it (SIGKILL, SIGSTOP, a frozen supervisor, a silent or garbled line):
+    /// per fault the recovery, per run the mission and the metres driven on
+    /// a stale command.
+    Chaos(chaos::ChaosArgs),
 }
 
 #[derive(Subcommand)]
@@ -127,6 +133,7 @@ fn main() {
         }) => mission::bench::run(args),
         Some(Command::Record(args)) => record(&args),
         Some(Command::Replay(args)) => replay(&args),
+        Some(Command::Chaos(args)) => chaos::run(args),
         Some(Command::Simulate(args)) => {
             action::offline::simulate(&args).map(|summary| println!("{summary}"))
         }

@@ -83,6 +83,7 @@ pub fn run(args: UpArgs) -> Result<()> {
             history_file: args.history.clone(),
             stop: Some(stop.clone()),
             launch,
+            record: args.record.clone(),
         };
         let domain = domain.clone();
         std::thread::Builder::new()

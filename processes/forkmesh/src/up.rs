@@ -38,6 +38,11 @@ pub struct UpArgs {
     /// vehicle.toml says.
     #[arg(long, value_enum, default_value = "paper")]
     pub sensors: SensorProfile,
+    /// Record every topic into this MCAP file, from a supervised recorder
+    /// (mesh.toml's `record_only` process); a restarted recorder writes the
+    /// next segment (FILE's stem.1.mcap, ...).
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
 }
 
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -73,6 +78,7 @@ impl UpArgs {
             svg: None,
             timeout_s: 900.0,
             sensors: SensorProfile::Paper,
+            record: None,
         }
     }
 }
@@ -92,6 +98,7 @@ pub fn up(args: UpArgs) -> Result<()> {
             history_file: args.history,
             stop: None,
             launch,
+            record: args.record,
         },
         &domain,
     )

@@ -64,6 +64,10 @@ pub struct LatencyArgs {
     /// run the simulated vehicle and need the forkmesh executable.
     #[arg(long)]
     pub no_mesh: bool,
+    /// Also measure the recorder's cost: the end-to-end drive in a mesh
+    /// without and in one with `up --record`, side by side.
+    #[arg(long)]
+    pub recorder: bool,
     /// Kills per process in the recovery case (default 3 with --quick, else 10).
     #[arg(long, value_name = "N")]
     pub kills: Option<u32>,
@@ -86,6 +90,7 @@ impl Default for LatencyArgs {
             max_seconds: None,
             burners: 1,
             no_mesh: false,
+            recorder: false,
             kills: None,
             peer_exe: None,
         }
@@ -526,7 +531,10 @@ pub fn run(args: &LatencyArgs) -> Result<Report> {
             "latency: mesh cases: the simulated vehicle under the supervisor, {kills} kills per process"
         );
         let e2e_seconds = if args.quick { 8.0 } else { 30.0 };
-        let mesh = mesh::measure(&exe, kills, deadline_ms, e2e_seconds)?;
+        let mut mesh = mesh::measure(&exe, kills, deadline_ms, e2e_seconds)?;
+        if args.recorder {
+            mesh.recorder = Some(mesh::recorder_cost(&exe, e2e_seconds)?);
+        }
         print!("{}", mesh.table());
         report.mesh = Some(mesh);
     }

@@ -100,6 +100,8 @@ pub struct MeshReport {
     pub action_kill: ActionKill,
     /// One input stale at a time -> standstill.
     pub protective: Vec<crate::protective::ProtectiveCase>,
+    /// With `--recorder`.
+    pub recorder: Option<RecorderCost>,
 }
 
 /// A supervisor (`forkmesh up --sim`) we started: stopped on drop.
@@ -112,7 +114,12 @@ struct MeshUnderTest {
 
 impl MeshUnderTest {
     fn start(exe: &Path) -> Result<Self> {
-        let prefix = format!("fm_latmesh{}_", std::process::id());
+        Self::start_with(exe, "latmesh", &[])
+    }
+
+    /// `forkmesh up --sim <up_args>` in a domain `fm_<tag><pid>_` of its own.
+    fn start_with(exe: &Path, tag: &str, up_args: &[&str]) -> Result<Self> {
+        let prefix = format!("fm_{tag}{}_", std::process::id());
         let domain = Domain {
             prefix: prefix.clone(),
         };
@@ -135,6 +142,7 @@ impl MeshUnderTest {
         ];
         let up = Command::new(exe)
             .args(["up", "--sim"])
+            .args(up_args)
             .envs(env.iter().cloned())
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -434,6 +442,7 @@ pub fn measure(exe: &Path, kills: u32, deadline_ms: u64, e2e_seconds: f64) -> Re
             command_deadline_ms: deadline_ms,
         },
         protective,
+        recorder: None,
     })
 }
 
@@ -511,6 +520,168 @@ fn end_to_end(
         bridge_hop: Figures::of(&bridge),
         wire_time_ns: wire.as_nanos() as u64,
     })
+}
+
+/// The recorder's cost, measured side by side in one run: the same drive in
+/// two fresh meshes, the first without a recorder, the second with the
+/// supervised one (`up --record`) recording every topic, images included.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecorderCost {
+    pub without: EndToEnd,
+    pub with: EndToEnd,
+    /// The recorder process's CPU time over the drive, % of one core.
+    pub recorder_cpu_percent: f64,
+    /// Of the whole mesh (the supervisor and its children), without and with.
+    pub mesh_cpu_percent_without: f64,
+    pub mesh_cpu_percent_with: f64,
+    /// The MCAP file's size after the mesh stopped, and per minute of the
+    /// mesh's life (start-up, the drive, the stop).
+    pub mcap_bytes: u64,
+    pub mcap_mb_per_min: f64,
+    pub seconds: f64,
+}
+
+/// utime + stime of a process, s (None: gone).
+fn cpu_seconds(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let (_, rest) = stat.rsplit_once(')')?;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // After the name: state is field 3, utime 14 and stime 15 (1-based).
+    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    Some(ticks as f64 / hz)
+}
+
+/// The supervisor's and its children's pids, by name ("up" for the supervisor).
+fn mesh_pids(status: &SupervisorStatus) -> Vec<(String, u32)> {
+    let mut pids = vec![("up".to_string(), status.supervisor_pid)];
+    pids.extend(
+        status
+            .rows()
+            .iter()
+            .filter(|r| r.pid > 0)
+            .map(|r| (r.name().to_string(), r.pid)),
+    );
+    pids
+}
+
+/// One drive in a fresh mesh: its end-to-end figures, and the CPU % of one
+/// core of the whole mesh and of the recorder (0 without one).
+fn drive_and_measure(
+    exe: &Path,
+    tag: &str,
+    up_args: &[&str],
+    seconds: f64,
+) -> Result<(EndToEnd, f64, f64, f64)> {
+    let born = Instant::now();
+    let measured = drive_in(exe, tag, up_args, seconds);
+    // The mesh (and its recorder) stopped at the end of drive_in.
+    measured.map(|(e, mesh, rec)| (e, mesh, rec, born.elapsed().as_secs_f64()))
+}
+
+fn drive_in(exe: &Path, tag: &str, up_args: &[&str], seconds: f64) -> Result<(EndToEnd, f64, f64)> {
+    let m = MeshUnderTest::start_with(exe, tag, up_args)?;
+    let obs = Mesh::open("latency-recorder", &m.domain)?;
+    let sup = obs.subscriber(topics::SUPERVISOR_STATUS)?;
+    let vehicle = obs.subscriber(topics::VEHICLE)?;
+    let truth = obs.subscriber(topics::SIM_TRUTH)?;
+    let commands = obs.subscriber(topics::MOTOR_COMMAND)?;
+    let status = wait(Duration::from_secs(60), "the mesh to be ready", || {
+        ready(&sup)
+    })?;
+    let pids = mesh_pids(&status);
+    let before: Vec<Option<f64>> = pids.iter().map(|(_, p)| cpu_seconds(*p)).collect();
+    let t0 = Instant::now();
+    let e2e = end_to_end(&m.domain, &vehicle, &commands, &truth, seconds)?;
+    let wall = t0.elapsed().as_secs_f64();
+    let (mut mesh_cpu, mut recorder_cpu) = (0.0, 0.0);
+    for ((name, pid), b) in pids.iter().zip(before) {
+        if let (Some(b), Some(a)) = (b, cpu_seconds(*pid)) {
+            let pct = 100.0 * (a - b) / wall;
+            mesh_cpu += pct;
+            if name == "recorder" {
+                recorder_cpu = pct;
+            }
+        }
+    }
+    Ok((e2e, mesh_cpu, recorder_cpu))
+}
+
+/// `forkmesh latency --recorder`: see [`RecorderCost`].
+pub fn recorder_cost(exe: &Path, seconds: f64) -> Result<RecorderCost> {
+    let file = std::env::temp_dir().join(format!("fm_latrec{}.mcap", std::process::id()));
+    let _ = std::fs::remove_file(&file);
+    eprintln!("latency: recorder cost: a drive without the recorder");
+    let (without, mesh_without, _, _) = drive_and_measure(exe, "latnorec", &[], seconds)?;
+    eprintln!("latency: recorder cost: the same drive with `up --record`");
+    let record = file.display().to_string();
+    let measured = drive_and_measure(exe, "latrec", &["--record", &record], seconds);
+    // The mesh has stopped (the recorder finished its file) by now.
+    let mcap_bytes = std::fs::metadata(&file).map_or(0, |m| m.len());
+    let _ = std::fs::remove_file(&file);
+    let (with, mesh_with, recorder_cpu, life_s) = measured?;
+    if mcap_bytes == 0 {
+        bail!(
+            "the supervised recorder wrote nothing into {}",
+            file.display()
+        );
+    }
+    Ok(RecorderCost {
+        without,
+        with,
+        recorder_cpu_percent: recorder_cpu,
+        mesh_cpu_percent_without: mesh_without,
+        mesh_cpu_percent_with: mesh_with,
+        mcap_bytes,
+        // The file holds the mesh's start-up and stop too: per minute of
+        // the mesh's whole life (start to stopped).
+        mcap_mb_per_min: mcap_bytes as f64 / 1e6 / (life_s / 60.0),
+        seconds,
+    })
+}
+
+impl RecorderCost {
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "\nmesh: the recorder's cost (two fresh meshes, the same {:.0} s drive; `up --record`, every topic, images at 1/4)",
+            self.seconds
+        );
+        let _ = writeln!(
+            s,
+            "  {:<34} {:>8} {:>10} {:>10} {:>10} {:>12}",
+            "NAV200 bytes -> set-points", "chains", "p50", "p99", "max", "mesh CPU"
+        );
+        for (what, e, cpu) in [
+            (
+                "without a recorder",
+                &self.without,
+                self.mesh_cpu_percent_without,
+            ),
+            ("with the recorder", &self.with, self.mesh_cpu_percent_with),
+        ] {
+            let f = &e.pose_to_setpoints;
+            let _ = writeln!(
+                s,
+                "  {what:<34} {:>8} {:>10} {:>10} {:>10} {:>11.1}%",
+                e.chains,
+                human(f.p50_ns),
+                human(f.p99_ns),
+                human(f.max_ns),
+                cpu
+            );
+        }
+        let _ = writeln!(
+            s,
+            "  recorder process: {:.1}% of one core over the drive; MCAP {:.1} MB ({:.1} MB per minute of the mesh's life)",
+            self.recorder_cpu_percent,
+            self.mcap_bytes as f64 / 1e6,
+            self.mcap_mb_per_min
+        );
+        s
+    }
 }
 
 impl MeshReport {
@@ -598,6 +769,9 @@ impl MeshReport {
             a.max_speed_drop_mps
         );
         s.push_str(&crate::protective::table(&self.protective));
+        if let Some(r) = &self.recorder {
+            s.push_str(&r.table());
+        }
         s
     }
 }

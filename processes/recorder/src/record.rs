@@ -36,6 +36,34 @@ pub struct RecordArgs {
     /// Stop after this long, s (default: at SIGINT or SIGTERM).
     #[arg(long)]
     pub duration_s: Option<f64>,
+    /// Never overwrite: if the file exists, write the next free segment
+    /// (`run.mcap`, then `run.1.mcap`, `run.2.mcap`, ...). The supervised
+    /// recorder (`forkmesh up --record`) runs so, so that a restarted one keeps
+    /// what its predecessor wrote.
+    #[arg(long)]
+    pub segment: bool,
+}
+
+/// The first of `file`, `<stem>.1.<ext>`, `<stem>.2.<ext>`, ... for which
+/// `exists` is false.
+pub fn next_segment(file: &std::path::Path, exists: impl Fn(&std::path::Path) -> bool) -> PathBuf {
+    if !exists(file) {
+        return file.to_path_buf();
+    }
+    let stem = file
+        .file_stem()
+        .map_or_else(Default::default, |s| s.to_string_lossy().into_owned());
+    let ext = file.extension().map(|e| e.to_string_lossy().into_owned());
+    (1u32..)
+        .map(|n| {
+            let name = match &ext {
+                Some(ext) => format!("{stem}.{n}.{ext}"),
+                None => format!("{stem}.{n}"),
+            };
+            file.with_file_name(name)
+        })
+        .find(|f| !exists(f))
+        .expect("a free segment name")
 }
 
 /// What a recording held, for the log and the figures.
@@ -108,6 +136,11 @@ fn add_channels<W: std::io::Write + std::io::Seek>(
 /// Record `domain` into `args.output` until a termination request (or
 /// `args.duration_s`).
 pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
+    let mut args = args.clone();
+    if args.segment {
+        args.output = next_segment(&args.output, std::path::Path::exists);
+    }
+    let args = &args;
     let mut entries = catalog::select(&args.topics).map_err(anyhow::Error::msg)?;
     if args.no_images {
         entries.retain(|e| e.name != shared::topics::SIM_FRAME.name);
@@ -319,6 +352,27 @@ fn write_all(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_segment_never_overwrites_an_earlier_one() {
+        use std::collections::HashSet;
+        use std::path::Path;
+        let taken: HashSet<PathBuf> = ["d/run.mcap", "d/run.1.mcap"].map(PathBuf::from).into();
+        let has = |f: &Path| taken.contains(f);
+        assert_eq!(
+            next_segment(Path::new("d/run.mcap"), has),
+            PathBuf::from("d/run.2.mcap")
+        );
+        assert_eq!(
+            next_segment(Path::new("d/new.mcap"), has),
+            PathBuf::from("d/new.mcap")
+        );
+        let taken: HashSet<PathBuf> = ["rec"].map(PathBuf::from).into();
+        assert_eq!(
+            next_segment(Path::new("rec"), |f| taken.contains(f)),
+            PathBuf::from("rec.1")
+        );
+    }
 
     #[test]
     fn monotonic_stamps_map_to_wall_time_near_now() {

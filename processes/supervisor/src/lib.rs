@@ -69,6 +69,9 @@ pub struct Options {
     pub stop: Option<Arc<AtomicBool>>,
     /// The domain, taken before anything was touched ([`Launch::claim`]).
     pub launch: Launch,
+    /// Record the mesh into this MCAP file: the `record_only` processes of
+    /// the mesh file (the recorder) are started, with `-o FILE`.
+    pub record: Option<PathBuf>,
 }
 
 /// A tick of the supervisor later than this means it was not running (or
@@ -234,7 +237,15 @@ impl Supervisor {
             tracing::info!("cleaned {cleaned} dead nodes of domain {}", domain.prefix);
         }
         let mut children = Vec::new();
-        for spec in cfg.processes.iter().filter(|p| opts.sim || !p.sim_only) {
+        let included = |p: &&ProcessSpec| {
+            (opts.sim || !p.sim_only) && (opts.record.is_some() || !p.record_only)
+        };
+        for spec in cfg.processes.iter().filter(included) {
+            let mut spec = spec.clone();
+            if let (true, Some(file)) = (spec.record_only, &opts.record) {
+                spec.args
+                    .extend(["-o".to_string(), file.display().to_string()]);
+            }
             anyhow::ensure!(
                 children.len() < MAX_PROCESSES,
                 "more than {MAX_PROCESSES} processes"
@@ -242,7 +253,7 @@ impl Supervisor {
             children.push(Managed {
                 probe: Probe::open(&mesh, spec.ready_topic.as_deref())?,
                 heartbeat: mesh.heartbeat_listener(&spec.name)?,
-                spec: spec.clone(),
+                spec,
                 state: ProcState::Waiting,
                 child: None,
                 pidfd: None,

@@ -75,6 +75,10 @@ pub struct ProcessSpec {
     /// Only started with the simulator (`forkmesh up --sim`).
     #[serde(default)]
     pub sim_only: bool,
+    /// Only started with a recording (`forkmesh up --record FILE`), which
+    /// adds `-o FILE` to its `args`.
+    #[serde(default)]
+    pub record_only: bool,
     /// Run under SCHED_FIFO at this priority (1-99) where permitted (root,
     /// CAP_SYS_NICE, or systemd's CPUSchedulingPolicy / LimitRTPRIO); where
     /// not, at normal priority with a log line that says so.
@@ -216,6 +220,15 @@ impl MeshConfig {
             if !(1..=MAX_MS as u64).contains(&p.stop_timeout_ms) {
                 return Err(bad("stop_timeout_ms", "must be 1 ms to one hour".into()));
             }
+            if p.record_only && p.args.first().map(String::as_str) != Some("record") {
+                return Err(bad(
+                    "args",
+                    format!(
+                        "`{}` is record_only: its args must start with `record` (the file is added as -o FILE)",
+                        p.name
+                    ),
+                ));
+            }
             if let Some(prio) = p.realtime_priority
                 && !(1..=crate::rt::MAX_PRIORITY).contains(&prio)
             {
@@ -248,6 +261,16 @@ mod tests {
     }
 
     const HEAD: &str = "[supervisor]\nintensity = 5\nperiod_s = 60.0\nbackoff_initial_ms = 100\nbackoff_max_ms = 2000\nstable_after_s = 10.0\nready_timeout_ms = 5000\n";
+
+    #[test]
+    fn a_record_only_process_must_run_the_recorder() {
+        let proc = "[[process]]\nname = \"rec\"\nrestart = \"permanent\"\nrecord_only = true\nheartbeat_deadline_ms = 1000\nstop_timeout_ms = 3000\n";
+        let e = parse(&format!("{HEAD}{proc}")).unwrap_err().to_string();
+        assert!(e.contains("process[0].args") || e.contains("args"), "{e}");
+        assert!(e.contains("record_only"), "{e}");
+        let ok = parse(&format!("{HEAD}{proc}args = [\"record\", \"--segment\"]\n")).unwrap();
+        assert!(ok.processes[0].record_only);
+    }
 
     #[test]
     fn the_shipped_mesh_loads() {
