@@ -266,6 +266,9 @@ struct Taken {
     bytes: Vec<u8>,
 }
 
+/// How often the writer closes its chunk and flushes the file.
+pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+
 /// Most bytes waiting for the writer: past this the recorder drops (and
 /// counts) samples rather than grow without bound.
 pub const QUEUE_MAX_BYTES: usize = 64 << 20;
@@ -300,10 +303,27 @@ fn write_all(
     queue: &Queue,
     output: &std::path::Path,
 ) -> Result<Recorded> {
+    use std::sync::mpsc::RecvTimeoutError;
     let clock = WallClock::now();
     let mut recorded = Recorded::default();
     let mut failed = None;
-    for t in rx {
+    let mut flushed = Instant::now();
+    loop {
+        // The chunk is closed and on disk every FLUSH_EVERY: a killed
+        // recorder loses at most that much (a torn chunk is unreadable).
+        if flushed.elapsed() >= FLUSH_EVERY {
+            flushed = Instant::now();
+            if failed.is_none()
+                && let Err(e) = w.flush()
+            {
+                failed = Some(e);
+            }
+        }
+        let t = match rx.recv_timeout(FLUSH_EVERY.saturating_sub(flushed.elapsed())) {
+            Ok(t) => t,
+            Err(RecvTimeoutError::Timeout) => continue,
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
         queue.release(t.bytes.len());
         if failed.is_some() {
             continue;
