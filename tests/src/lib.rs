@@ -96,10 +96,19 @@ impl TestMesh {
         cmd
     }
 
-    /// This test's working folder and environment (domain, configuration).
+    /// Where this test's processes write their log files
+    /// (`<process>.log`, as `forkmesh up` makes its children do).
+    pub fn log_dir(&self) -> PathBuf {
+        self.dir.join("logs")
+    }
+
+    /// This test's working folder and environment (domain, configuration,
+    /// log files). `RUST_LOG` is info unless the test run sets it, so the
+    /// terminal of every process shows what it did before log files.
     fn environment<'c>(&self, cmd: &'c mut Command) -> &'c mut Command {
         cmd.current_dir(repo_root())
             .env("FORKMESH_CONFIG", repo_root().join("config"))
+            .env(shared::logging::LOG_DIR_ENV, self.log_dir())
             .env("FORKMESH_PREFIX", &self.domain.prefix)
             .env("FORKMESH_SET", self.set.join(";"))
             .env(
@@ -121,6 +130,13 @@ impl TestMesh {
     /// Start any `forkmesh` subcommand, tracked like a process.
     pub fn spawn_args(&mut self, label: &str, args: &[&str]) -> &mut Self {
         let child = self.command(args, label).spawn().expect("spawn forkmesh");
+        self.children.push((label.to_string(), child));
+        self
+    }
+
+    /// Track a process started from [`TestMesh::command`] like one started
+    /// by [`TestMesh::spawn_args`] (stopped when the test ends).
+    pub fn track(&mut self, label: &str, child: Child) -> &mut Self {
         self.children.push((label.to_string(), child));
         self
     }

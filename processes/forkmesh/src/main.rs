@@ -5,6 +5,7 @@
 
 mod args;
 mod drive;
+mod iox2;
 mod mission;
 mod operator;
 mod status;
@@ -62,6 +63,10 @@ enum Command {
     },
     /// Remove what a killed mesh left behind: dead nodes' resources, stale files.
     Clean,
+    /// Write an iceoryx2 config with this vehicle's domain for the upstream
+    /// `iox2` tool, and print the commands that use it.
+    #[command(name = "iox2-config")]
+    Iox2Config(iox2::Iox2Args),
     /// Benchmarks of the whole mesh.
     Bench {
         #[command(subcommand)]
@@ -122,6 +127,7 @@ fn main() {
         Some(Command::Resume) => operator::press(operator::Button::Resume),
         Some(Command::Watch(args)) => watch::watch(args),
         Some(Command::Clean) => clean(),
+        Some(Command::Iox2Config(args)) => iox2::run(&args),
         Some(Command::Bench {
             what: BenchWhat::Mission(args),
         }) => mission::bench::run(args),
@@ -135,7 +141,7 @@ fn main() {
         None => up::up(up::UpArgs::simulated()),
     };
     if let Err(e) = result {
-        eprintln!("forkmesh: {e:#}");
+        shared::logging::fatal(&format!("{e:#}"));
         std::process::exit(1);
     }
 }
@@ -191,7 +197,7 @@ fn clean() -> Result<()> {
 }
 
 fn record(args: &recorder::record::RecordArgs) -> Result<()> {
-    shared::logging::init("recorder");
+    shared::logging::init_process("recorder");
     supervisor::die_with_parent();
     let (_, domain) = load()?;
     recorder::record::record(&domain, args).map(|_| ())
@@ -204,7 +210,7 @@ fn replay(args: &recorder::replay::ReplayArgs) -> Result<()> {
 }
 
 fn run_process(process: Process) -> Result<()> {
-    shared::logging::init(process.name());
+    shared::logging::init_process(process.name());
     supervisor::die_with_parent();
     shared::rt::apply_from_env(process.name());
     let (cfg, domain) = load()?;

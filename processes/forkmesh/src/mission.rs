@@ -286,6 +286,7 @@ fn follow(
     };
     let mut operator = Operator::new(mission);
     let mut progress = Progress::new();
+    let mut seen_transitions = None;
     let end = loop {
         if !ports.mesh.sleep(TICK) {
             // The signal came to this thread's node: pass it on.
@@ -299,6 +300,13 @@ fn follow(
             break End::MeshStopped("the supervisor ended".into());
         }
         for s in ports.states.drain()? {
+            if let Some(line) = transition_line(seen_transitions, &s) {
+                // The sequencer's own line goes to its log file; the
+                // terminal gets this one, above the live line.
+                progress.clear();
+                tracing::info!("{:6.1} s  {line}", since_start(s.stamp_ns));
+            }
+            seen_transitions = Some(s.transitions);
             rec.sequencer(&s, since_start(s.stamp_ns));
         }
         if let Some(p) = ports.plans.latest()? {
@@ -329,6 +337,22 @@ fn follow(
     };
     progress.clear();
     Ok(end)
+}
+
+/// A sequencer sample with a transition not shown yet: `from -> to: reason`
+/// (`from` is the state before the last transition, so one missed between
+/// two samples still shows where it came from).
+fn transition_line(seen: Option<u64>, s: &SequencerState) -> Option<String> {
+    if seen == Some(s.transitions) || s.transitions == 0 {
+        return None;
+    }
+    use shared::msg::SeqState;
+    Some(format!(
+        "{} -> {}: {}",
+        SeqState::from_u8(s.previous).label(),
+        SeqState::from_u8(s.state).label(),
+        shared::msg::text(&s.reason)
+    ))
 }
 
 /// The operator of the mission's e-stop events: the k-th release of the

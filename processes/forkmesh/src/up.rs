@@ -38,6 +38,10 @@ pub struct UpArgs {
     /// vehicle.toml says.
     #[arg(long, value_enum, default_value = "paper")]
     pub sensors: SensorProfile,
+    /// Where every process writes `<process>.log` (default: $FORKMESH_LOG_DIR,
+    /// else mesh.toml's supervisor.log_dir, target/forkmesh/logs).
+    #[arg(long)]
+    pub log_dir: Option<PathBuf>,
 }
 
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
@@ -73,12 +77,20 @@ impl UpArgs {
             svg: None,
             timeout_s: 900.0,
             sensors: SensorProfile::Paper,
+            log_dir: None,
         }
     }
 }
 
 pub fn up(args: UpArgs) -> Result<()> {
-    shared::logging::init("up");
+    let dir = log_dir(&args);
+    // SAFETY: first thing in `forkmesh up`, before any thread is started
+    // (no iceoryx2 node yet, logging spawns none): no other thread reads the
+    // environment while it changes. The children inherit it.
+    unsafe {
+        std::env::set_var(shared::logging::LOG_DIR_ENV, &dir);
+    }
+    shared::logging::init_to("supervisor", &dir, shared::logging::Terminal::Full);
     if args.mission.is_some() {
         return crate::mission::run(args);
     }
@@ -95,4 +107,24 @@ pub fn up(args: UpArgs) -> Result<()> {
         },
         &domain,
     )
+}
+
+/// `--log-dir`, else `$FORKMESH_LOG_DIR`, else the mesh file's
+/// `supervisor.log_dir` (a mesh file that does not load is reported by the
+/// supervisor itself, later): made absolute, so that it means the same to
+/// every child.
+fn log_dir(args: &UpArgs) -> PathBuf {
+    let dir = args
+        .log_dir
+        .clone()
+        .or_else(shared::logging::log_dir)
+        .or_else(|| {
+            let mesh = match &args.mesh {
+                Some(f) => shared::config::MeshConfig::load(f),
+                None => shared::config::MeshConfig::load_default(),
+            };
+            mesh.ok().map(|m| m.supervisor.log_dir)
+        })
+        .unwrap_or_else(|| PathBuf::from("target/forkmesh/logs"));
+    std::path::absolute(&dir).unwrap_or(dir)
 }

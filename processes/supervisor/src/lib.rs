@@ -16,6 +16,7 @@
 //! and a child suspended with it would be killed as hung at the resume.
 
 pub mod launch;
+pub mod notify;
 pub mod policy;
 mod reap;
 
@@ -180,7 +181,11 @@ fn spawn(spec: &ProcessSpec, domain: &Domain) -> Result<Child> {
     let mut cmd = Command::new(exe);
     cmd.args(spec.argv())
         .env(PARENT_ENV, std::process::id().to_string())
-        .env(PREFIX_ENV, &domain.prefix);
+        .env(PREFIX_ENV, &domain.prefix)
+        // systemd's notify socket is the supervisor's alone.
+        .env_remove(notify::SOCKET_ENV)
+        .env_remove(notify::WATCHDOG_USEC_ENV)
+        .env_remove(notify::WATCHDOG_PID_ENV);
     if spec.lock_memory {
         cmd.env(shared::rt::LOCK_MEMORY_ENV, "1");
     }
@@ -307,6 +312,10 @@ impl Supervisor {
                 ),
             }
         }
+        let mut systemd = notify::Notifier::from_env();
+        if systemd.active() {
+            tracing::info!("notifying systemd (READY=1 once the mesh is ready, WATCHDOG=1)");
+        }
         let mut last_tick = Instant::now();
         while !self.stop_requested() {
             // A child's death ends the wait at once; so does a signal.
@@ -329,7 +338,15 @@ impl Supervisor {
                 last_status = Instant::now();
                 status.publish(self.status())?;
             }
+            // A safe stop is settled too: the supervisor stays up and says
+            // why (STATUS=), rather than be restarted by systemd's start
+            // timeout.
+            systemd.tick(
+                self.all_ready() || self.safe_stop.is_some(),
+                &self.summary(),
+            );
         }
+        systemd.stopping();
         tracing::info!("stopping the mesh");
         self.stop_all();
         status.publish(self.status())?;
@@ -350,6 +367,21 @@ impl Supervisor {
             c.last_beat = c.last_beat.map(|b| b + gap);
             c.started = c.started.map(|s| s + gap);
         }
+    }
+
+    /// Every process of the mesh is ready.
+    fn all_ready(&self) -> bool {
+        self.children.iter().all(|c| c.ready)
+    }
+
+    /// One line for `systemctl status`.
+    fn summary(&self) -> String {
+        if let Some(reason) = &self.safe_stop {
+            return format!("SAFE STOP: {reason}");
+        }
+        let ready = self.children.iter().filter(|c| c.ready).count();
+        let restarts: u32 = self.children.iter().map(|c| c.restarts).sum();
+        format!("{ready}/{} ready, {restarts} restarts", self.children.len())
     }
 
     fn deps_ready(&self, i: usize) -> bool {

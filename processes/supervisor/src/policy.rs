@@ -112,6 +112,7 @@ mod tests {
             stable_after_s: 5.0,
             ready_timeout_ms: 1000,
             realtime_priority: None,
+            log_dir: "logs".into(),
         }
     }
 

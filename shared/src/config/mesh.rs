@@ -36,6 +36,15 @@ pub struct SupervisorConfig {
     /// the machine is (see [`ProcessSpec::realtime_priority`]).
     #[serde(default)]
     pub realtime_priority: Option<u8>,
+    /// Where every process of the mesh writes `<process>.log` (relative to
+    /// the folder `forkmesh up` runs in); `forkmesh up --log-dir` and
+    /// `$FORKMESH_LOG_DIR` take precedence.
+    #[serde(default = "default_log_dir")]
+    pub log_dir: std::path::PathBuf,
+}
+
+fn default_log_dir() -> std::path::PathBuf {
+    "target/forkmesh/logs".into()
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -148,6 +157,9 @@ impl MeshConfig {
                 Positive(MAX_MS),
             ),
         ])?;
+        if s.log_dir.as_os_str().is_empty() {
+            return Err(src.invalid("supervisor.log_dir", "must name a folder"));
+        }
         if s.intensity == 0 {
             return Err(src.invalid("supervisor.intensity", "must allow at least one restart"));
         }
