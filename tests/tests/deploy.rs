@@ -70,7 +70,7 @@ fn the_unit_passes_systemd_analyze_verify() {
     let bad = ours.replace("Restart=always", "Restart=allways");
     let (_, said) = verify(&bad, &t.dir).unwrap();
     assert!(
-        said.contains("Restart"),
+        said.contains("allways"),
         "a bad value went unseen: {said:?}"
     );
 
