@@ -23,6 +23,7 @@
 use std::fs::{File, OpenOptions};
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
 use tracing_subscriber::EnvFilter;
 use tracing_subscriber::Layer;
@@ -36,6 +37,45 @@ pub const LOG_DIR_ENV: &str = "FORKMESH_LOG_DIR";
 /// The target of lines meant for the log file only (what also went to the
 /// terminal by other means: a panic's message, the error a process exits with).
 const FILE_ONLY: &str = "forkmesh::file_only";
+
+/// A live line is on stderr, drawn with `\r` and no newline (the mission's
+/// progress line). Whoever draws it sets this while holding stderr's lock;
+/// a log line erases it first (and clears this), so the log line takes its
+/// row and the live line is drawn again below it.
+pub static LIVE_LINE: AtomicBool = AtomicBool::new(false);
+
+/// stderr. On a terminal, each log line first erases the row the cursor is
+/// on (`\r` and erase-line): the processes of a mesh share `up`'s terminal,
+/// and the row may hold `up`'s live line, which is redrawn below. A log
+/// file or a pipe gets the lines as they are.
+struct TerminalOut;
+
+fn stderr_is_terminal() -> bool {
+    static TTY: OnceLock<bool> = OnceLock::new();
+    *TTY.get_or_init(|| std::io::IsTerminal::is_terminal(&io::stderr()))
+}
+
+struct TerminalWriter(io::StderrLock<'static>);
+
+impl<'a> MakeWriter<'a> for TerminalOut {
+    type Writer = TerminalWriter;
+    fn make_writer(&'a self) -> Self::Writer {
+        TerminalWriter(io::stderr().lock())
+    }
+}
+
+impl Write for TerminalWriter {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let live = LIVE_LINE.swap(false, Ordering::SeqCst);
+        if live || stderr_is_terminal() {
+            self.0.write_all(b"\r\x1b[K")?;
+        }
+        self.0.write(buf)
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        self.0.flush()
+    }
+}
 
 /// A log file is rotated when it would grow past this...
 pub const MAX_BYTES: u64 = 8 * 1024 * 1024;
@@ -69,7 +109,7 @@ pub fn init(process: &str) {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(io::stderr)
+        .with_writer(TerminalOut)
         .with_target(false)
         .try_init();
     tracing::debug!("{process} logging ready");
@@ -109,7 +149,7 @@ pub fn init_to(process: &str, dir: &Path, terminal: Terminal) {
     );
     let file_filter = parse_filter(&file_spec);
     let term_layer = tracing_subscriber::fmt::layer()
-        .with_writer(io::stderr)
+        .with_writer(TerminalOut)
         .with_target(false)
         .with_filter(term_filter);
     let file_layer = tracing_subscriber::fmt::layer()

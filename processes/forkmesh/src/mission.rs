@@ -302,8 +302,8 @@ fn follow(
         for s in ports.states.drain()? {
             if let Some(line) = transition_line(seen_transitions, &s) {
                 // The sequencer's own line goes to its log file; the
-                // terminal gets this one, above the live line.
-                progress.clear();
+                // terminal gets this one, in place of the live line, which
+                // is drawn again below it.
                 tracing::info!("{:6.1} s  {line}", since_start(s.stamp_ns));
             }
             seen_transitions = Some(s.transitions);
@@ -322,7 +322,6 @@ fn follow(
         if operator.due(Instant::now())
             && let (Some(button), Some(v)) = (&ports.reset, rec.last_vehicle())
         {
-            progress.clear();
             tracing::info!("the operator resets after the e-stop");
             button.press(v.fork_m)?;
         }
@@ -411,7 +410,6 @@ impl Operator {
 struct Progress {
     tty: bool,
     last: Option<Instant>,
-    drawn: bool,
 }
 
 impl Progress {
@@ -419,7 +417,6 @@ impl Progress {
         Self {
             tty: std::io::stderr().is_terminal(),
             last: None,
-            drawn: false,
         }
     }
 
@@ -439,18 +436,19 @@ impl Progress {
             // Cut to the terminal's width: a wrapped line is not redrawn in place.
             let line: String = line.chars().take(terminal_columns()).collect();
             let _ = write!(err, "\r{line}\x1b[K");
-            self.drawn = true;
+            // While we hold stderr's lock: a log line erases it first.
+            shared::logging::LIVE_LINE.store(true, Ordering::SeqCst);
         } else {
             let _ = writeln!(err, "{line}");
         }
         let _ = err.flush();
     }
 
-    /// End the line in place, before a log line or the report.
+    /// End the line in place, before the report.
     fn clear(&mut self) {
-        if self.drawn {
-            let _ = writeln!(std::io::stderr());
-            self.drawn = false;
+        let mut err = std::io::stderr().lock();
+        if shared::logging::LIVE_LINE.swap(false, Ordering::SeqCst) {
+            let _ = writeln!(err);
         }
     }
 }
@@ -636,6 +634,28 @@ fn loadavg() -> [f64; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_transition_is_shown_once_with_where_it_came_from() {
+        use shared::msg::SeqState;
+        let mut s = SequencerState {
+            transitions: 0,
+            ..Default::default()
+        };
+        assert_eq!(transition_line(None, &s), None, "no transition yet");
+        s.transitions = 1;
+        s.previous = SeqState::Idle as u8;
+        s.state = SeqState::Planning as u8;
+        shared::msg::set_text(&mut s.reason, "task 1");
+        assert_eq!(
+            transition_line(None, &s).as_deref(),
+            Some("idle -> planning: task 1")
+        );
+        assert_eq!(transition_line(Some(1), &s), None, "shown already");
+        // Two transitions between samples: the last one, from its state.
+        s.transitions = 3;
+        assert!(transition_line(Some(1), &s).is_some());
+    }
 
     fn mission(text: &str) -> Mission {
         let src = shared::config::Source::from_text(Path::new("m.toml"), text);
