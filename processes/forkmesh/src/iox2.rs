@@ -71,8 +71,9 @@ pub fn lookup(out: &Path, home: Option<&Path>) -> Result<Lookup, String> {
     ))
 }
 
-/// The commands to type, for a config found as `lookup` says.
-pub fn commands(lookup: &Lookup, domain: &Domain) -> String {
+/// The commands to type, for a config found as `lookup` says; the record
+/// goes to `record_to` (absolute: the command runs in another folder).
+pub fn commands(lookup: &Lookup, domain: &Domain, record_to: &Path) -> String {
     let pose = shared::topics::POSE.name;
     let run = |cmd: &str| match lookup {
         Lookup::InFolder(dir) => format!("    (cd {} && {cmd})\n", dir.display()),
@@ -86,7 +87,8 @@ pub fn commands(lookup: &Lookup, domain: &Domain) -> String {
     out += &run("iox2 service list");
     out += &run(&format!("iox2 service hz {pose}"));
     out += &run(&format!(
-        "iox2 service record {pose} --output \"$PWD/pose.iox2rec\" --timeout-in-sec 10"
+        "iox2 service record {pose} --output {} --timeout-in-sec 10",
+        record_to.display()
     ));
     if let Lookup::Anywhere = lookup {
         out += "from any folder without a config/iceoryx2.toml of its own (iox2 reads \
@@ -118,7 +120,8 @@ pub fn run(args: &Iox2Args) -> Result<()> {
     }
     std::fs::write(&out, &text).with_context(|| format!("write {}", out.display()))?;
     println!("wrote {} (prefix {})", out.display(), domain.prefix);
-    print!("{}", commands(&found, &domain));
+    let record_to = std::path::absolute("pose.iox2rec").unwrap_or("pose.iox2rec".into());
+    print!("{}", commands(&found, &domain, &record_to));
     Ok(())
 }
 
@@ -162,10 +165,15 @@ mod tests {
     #[test]
     fn the_commands_run_where_the_file_is_found() {
         let d = Domain::new("fm_fm01_".into()).unwrap();
-        let c = commands(&Lookup::InFolder("/srv/x".into()), &d);
+        let c = commands(
+            &Lookup::InFolder("/srv/x".into()),
+            &d,
+            Path::new("/r/p.rec"),
+        );
         assert!(c.contains("(cd /srv/x && iox2 service list)"), "{c}");
         assert!(c.contains("iox2 service hz forkmesh/resource/pose"), "{c}");
-        let c = commands(&Lookup::Anywhere, &d);
+        assert!(c.contains("--output /r/p.rec"), "{c}");
+        let c = commands(&Lookup::Anywhere, &d, Path::new("/r/p.rec"));
         assert!(c.contains("\n    iox2 service list\n"), "{c}");
     }
 }
