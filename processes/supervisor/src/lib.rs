@@ -341,10 +341,12 @@ impl Supervisor {
             // A safe stop is settled too: the supervisor stays up and says
             // why (STATUS=), rather than be restarted by systemd's start
             // timeout.
-            systemd.tick(
-                self.all_ready() || self.safe_stop.is_some(),
-                &self.summary(),
-            );
+            if systemd.active() {
+                systemd.tick(
+                    self.all_ready() || self.safe_stop.is_some(),
+                    &self.summary(),
+                );
+            }
         }
         systemd.stopping();
         tracing::info!("stopping the mesh");
