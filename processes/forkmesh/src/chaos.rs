@@ -4,7 +4,8 @@
 //! simulator's `sim.faults`, on the pseudo-terminal the driver reads).
 //!
 //! Each run is a `forkmesh up --sim --mission` of its own (its own iceoryx2
-//! domain and devices folder, its log in the output folder). The campaign
+//! domain and devices folder; its terminal in `run-N.log` and its processes'
+//! logs in `run-N-logs/` of the output folder). The campaign
 //! watches the run's topics as an outside observer and reports, per fault,
 //! the FSM state it hit, the time until the process was back (the
 //! supervisor's report of a new, ready pid; a stopped one that came back
@@ -362,6 +363,11 @@ fn run_one(
         .arg(args.timeout_s.to_string())
         .env(shared::ipc::PREFIX_ENV, &prefix)
         .env(shared::config::SET_ENV, set.join(";"))
+        // Each run's processes log into a folder of its own.
+        .env(
+            shared::logging::LOG_DIR_ENV,
+            out.join(format!("run-{k}-logs")),
+        )
         .stdin(Stdio::null())
         .stdout(log_file.try_clone()?)
         .stderr(log_file)

@@ -287,6 +287,7 @@ fn follow(
     };
     let mut operator = Operator::new(mission);
     let mut progress = Progress::new();
+    let mut seen_transitions = None;
     let end = loop {
         if !ports.mesh.sleep(TICK) {
             // The signal came to this thread's node: pass it on.
@@ -300,6 +301,13 @@ fn follow(
             break End::MeshStopped("the supervisor ended".into());
         }
         for s in ports.states.drain()? {
+            if let Some(line) = transition_line(seen_transitions, &s) {
+                // The sequencer's own line goes to its log file; the
+                // terminal gets this one, in place of the live line, which
+                // is drawn again below it.
+                tracing::info!("{:6.1} s  {line}", since_start(s.stamp_ns));
+            }
+            seen_transitions = Some(s.transitions);
             rec.sequencer(&s, since_start(s.stamp_ns));
         }
         if let Some(p) = ports.plans.latest()? {
@@ -315,7 +323,6 @@ fn follow(
         if operator.due(Instant::now())
             && let (Some(button), Some(v)) = (&ports.reset, rec.last_vehicle())
         {
-            progress.clear();
             tracing::info!("the operator resets after the e-stop");
             button.press(v.fork_m)?;
         }
@@ -330,6 +337,22 @@ fn follow(
     };
     progress.clear();
     Ok(end)
+}
+
+/// A sequencer sample with a transition not shown yet: `from -> to: reason`
+/// (`from` is the state before the last transition, so one missed between
+/// two samples still shows where it came from).
+fn transition_line(seen: Option<u64>, s: &SequencerState) -> Option<String> {
+    if seen == Some(s.transitions) || s.transitions == 0 {
+        return None;
+    }
+    use shared::msg::SeqState;
+    Some(format!(
+        "{} -> {}: {}",
+        SeqState::from_u8(s.previous).label(),
+        SeqState::from_u8(s.state).label(),
+        shared::msg::text(&s.reason)
+    ))
 }
 
 /// The operator of the mission's e-stop events: the k-th release of the
@@ -388,7 +411,6 @@ impl Operator {
 struct Progress {
     tty: bool,
     last: Option<Instant>,
-    drawn: bool,
 }
 
 impl Progress {
@@ -396,7 +418,6 @@ impl Progress {
         Self {
             tty: std::io::stderr().is_terminal(),
             last: None,
-            drawn: false,
         }
     }
 
@@ -416,18 +437,19 @@ impl Progress {
             // Cut to the terminal's width: a wrapped line is not redrawn in place.
             let line: String = line.chars().take(terminal_columns()).collect();
             let _ = write!(err, "\r{line}\x1b[K");
-            self.drawn = true;
+            // While we hold stderr's lock: a log line erases it first.
+            shared::logging::LIVE_LINE.store(true, Ordering::SeqCst);
         } else {
             let _ = writeln!(err, "{line}");
         }
         let _ = err.flush();
     }
 
-    /// End the line in place, before a log line or the report.
+    /// End the line in place, before the report.
     fn clear(&mut self) {
-        if self.drawn {
-            let _ = writeln!(std::io::stderr());
-            self.drawn = false;
+        let mut err = std::io::stderr().lock();
+        if shared::logging::LIVE_LINE.swap(false, Ordering::SeqCst) {
+            let _ = writeln!(err);
         }
     }
 }
@@ -613,6 +635,28 @@ fn loadavg() -> [f64; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_transition_is_shown_once_with_where_it_came_from() {
+        use shared::msg::SeqState;
+        let mut s = SequencerState {
+            transitions: 0,
+            ..Default::default()
+        };
+        assert_eq!(transition_line(None, &s), None, "no transition yet");
+        s.transitions = 1;
+        s.previous = SeqState::Idle as u8;
+        s.state = SeqState::Planning as u8;
+        shared::msg::set_text(&mut s.reason, "task 1");
+        assert_eq!(
+            transition_line(None, &s).as_deref(),
+            Some("idle -> planning: task 1")
+        );
+        assert_eq!(transition_line(Some(1), &s), None, "shown already");
+        // Two transitions between samples: the last one, from its state.
+        s.transitions = 3;
+        assert!(transition_line(Some(1), &s).is_some());
+    }
 
     fn mission(text: &str) -> Mission {
         let src = shared::config::Source::from_text(Path::new("m.toml"), text);

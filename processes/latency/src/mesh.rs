@@ -139,6 +139,10 @@ impl MeshUnderTest {
             ("FORKMESH_PREFIX".to_string(), prefix),
             ("FORKMESH_SET".to_string(), set.join(";")),
             ("RUST_LOG".to_string(), "warn".to_string()),
+            (
+                shared::logging::LOG_DIR_ENV.to_string(),
+                dir.join("logs").display().to_string(),
+            ),
         ];
         let up = Command::new(exe)
             .args(["up", "--sim"])

@@ -247,6 +247,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
             .arg(args.timeout_s.to_string())
             .env(shared::ipc::PREFIX_ENV, &prefix)
             .env(shared::config::SET_ENV, overrides.join(";"))
+            .env(
+                shared::logging::LOG_DIR_ENV,
+                out.join(format!("run-{k}-logs")),
+            )
             .status()
             .context("start `forkmesh up`")?;
         let _ = std::fs::remove_dir_all(&devices);
