@@ -73,6 +73,9 @@ enum Command {
     /// Publish a recording's raw topics into the domain with their recorded
     /// timing (stamps moved to now).
     Replay(recorder::replay::ReplayArgs),
+    /// Serve the recorder's Foxglove channels live: a Foxglove WebSocket
+    /// server (default ws://127.0.0.1:8765) until Ctrl-C.
+    View(recorder::view::ViewArgs),
 }
 
 #[derive(Subcommand)]
@@ -127,6 +130,7 @@ fn main() {
         }) => mission::bench::run(args),
         Some(Command::Record(args)) => record(&args),
         Some(Command::Replay(args)) => replay(&args),
+        Some(Command::View(args)) => view(&args),
         Some(Command::Simulate(args)) => {
             action::offline::simulate(&args).map(|summary| println!("{summary}"))
         }
@@ -195,6 +199,13 @@ fn record(args: &recorder::record::RecordArgs) -> Result<()> {
     supervisor::die_with_parent();
     let (_, domain) = load()?;
     recorder::record::record(&domain, args).map(|_| ())
+}
+
+fn view(args: &recorder::view::ViewArgs) -> Result<()> {
+    shared::logging::init("view");
+    supervisor::die_with_parent();
+    let (_, domain) = load()?;
+    recorder::view::view(&domain, args).map(|_| ())
 }
 
 fn replay(args: &recorder::replay::ReplayArgs) -> Result<()> {

@@ -345,6 +345,22 @@ pub struct Natives {
     pub refused: u64,
 }
 
+/// The Foxglove channels that payloads of topic `name` become in
+/// [`Natives::convert`] (none for a topic without a Foxglove view): what
+/// the live view must be asked for before it converts a sample.
+pub fn feeds(name: &str) -> &'static [&'static str] {
+    match name {
+        n if n == topics::POSE.name => &["/pose", "/tf"],
+        n if n == topics::SIM_TRUTH.name => &["/truth", "/tf"],
+        n if n == topics::SCAN.name => &["/scan"],
+        n if n == topics::SIM_FRAME.name => &["/camera"],
+        n if n == topics::SEQUENCER_STATE.name => &["/fsm"],
+        n if n == topics::PLAN.name => &["/plan"],
+        n if n == topics::PALLET.name => &["/pallet"],
+        _ => &[],
+    }
+}
+
 impl Natives {
     pub fn new(options: NativeOptions) -> Self {
         Self {
@@ -452,6 +468,26 @@ mod tests {
         b[source..source + 8].copy_from_slice(&100u64.to_ne_bytes());
         command.restamp(&mut b, -40);
         assert_eq!(b[source..source + 8], 60u64.to_ne_bytes());
+    }
+
+    #[test]
+    fn every_foxglove_channel_is_fed_and_a_pose_feeds_what_it_becomes() {
+        for (channel, _) in crate::foxglove::CHANNELS {
+            assert!(
+                all().iter().any(|e| feeds(e.name).contains(&channel)),
+                "{channel} is fed by no topic"
+            );
+        }
+        let mut n = Natives::new(NativeOptions { image_scale: 1 });
+        let mut bytes = vec![0u8; size_of::<Pose>()];
+        bytes[std::mem::offset_of!(Pose, valid)] = 1;
+        let out = n.convert(topics::POSE.name, &bytes, |t| t);
+        assert!(!out.is_empty());
+        assert!(
+            out.iter()
+                .all(|m| feeds(topics::POSE.name).contains(&m.topic))
+        );
+        assert!(feeds(topics::VEHICLE.name).is_empty());
     }
 
     #[test]
