@@ -70,7 +70,7 @@ fn a_foxglove_client_subscribes_and_decodes_the_poses_the_mesh_publishes() {
     // Port 0: the kernel's free port, which the view logs.
     t.spawn_args(
         "view",
-        &["view", "--bind", "127.0.0.1:0", "--outbox-kib", "64"],
+        &["view", "--bind", "127.0.0.1:0", "--outbox-kib", "32"],
     );
     let url = listening(&t);
     assert!(url.starts_with("ws://127.0.0.1:"), "{url}");
@@ -96,14 +96,16 @@ fn a_foxglove_client_subscribes_and_decodes_the_poses_the_mesh_publishes() {
     let mut watch = || seen.extend(poses.drain().unwrap());
 
     // A client that subscribes to everything and then reads nothing for
-    // 10 s, through a small receive buffer; then the one that reads.
+    // 15 s, through a small receive buffer (the kernel's buffers hold some
+    // 600 KB of its frames, its 32 KiB outbox the next; then the oldest go);
+    // then the one that reads.
     let slow = client(
         &url,
         &[
             "--subscribe",
             "all",
             "--stall",
-            "10",
+            "15",
             "--recv-buffer",
             "16384",
         ],

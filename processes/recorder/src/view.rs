@@ -45,9 +45,14 @@ const SEND_BUFFER_BYTES: libc::c_int = 128 << 10;
 /// client's own messages and at a stop request.
 const CLIENT_POLL: Duration = Duration::from_millis(20);
 
-/// A write that takes longer than this ends the client (it stopped
-/// reading altogether).
-const WRITE_TIMEOUT: Duration = Duration::from_secs(5);
+/// A write that makes no progress this long ends the client (it stopped
+/// reading altogether; Foxglove reconnects by itself).
+const WRITE_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// At a stop, how long the client threads get to close by themselves
+/// before their sockets are shut (one blocked in a write to a client that
+/// reads nothing would wait for its write timeout).
+const CLOSE_GRACE: Duration = Duration::from_millis(500);
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct ViewArgs {
@@ -65,7 +70,8 @@ pub struct ViewArgs {
     #[arg(long)]
     pub no_images: bool,
     /// Most KiB of frames waiting for one client; past it a client that
-    /// reads too slowly loses its oldest frames (counted).
+    /// reads too slowly loses its oldest frames (counted). A frame larger
+    /// than this (a full-size image is 410 KiB) is never sent.
     #[arg(long, default_value_t = (OUTBOX_MAX_BYTES >> 10) as u32, value_parser = clap::value_parser!(u32).range(16..))]
     pub outbox_kib: u32,
     /// Stop after this long, s (default: at SIGINT or SIGTERM).
@@ -246,7 +252,7 @@ pub fn view(domain: &Domain, args: &ViewArgs) -> Result<Served> {
     let stop = Arc::new(AtomicBool::new(false));
     let dropped_total = Arc::new(AtomicU64::new(0));
     let session_id = crate::record::wall_ns().to_string();
-    let mut clients: Vec<std::thread::JoinHandle<()>> = Vec::new();
+    let mut clients: Vec<(std::thread::JoinHandle<()>, Option<TcpStream>)> = Vec::new();
     let mut served = Served::default();
     let start = Instant::now();
     let mut buffer = Vec::new();
@@ -256,6 +262,7 @@ pub fn view(domain: &Domain, args: &ViewArgs) -> Result<Served> {
         loop {
             match listener.accept() {
                 Ok((stream, peer)) => {
+                    let shut = stream.try_clone().ok();
                     next_id += 1;
                     served.clients += 1;
                     let client = Client {
@@ -272,7 +279,7 @@ pub fn view(domain: &Domain, args: &ViewArgs) -> Result<Served> {
                         .name(format!("view-client-{next_id}"))
                         .spawn(move || client.serve(stream))
                         .context("start a client thread")?;
-                    clients.push(thread);
+                    clients.push((thread, shut));
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
                 Err(e) => {
@@ -281,7 +288,7 @@ pub fn view(domain: &Domain, args: &ViewArgs) -> Result<Served> {
                 }
             }
         }
-        clients.retain(|c| !c.is_finished());
+        clients.retain(|(c, _)| !c.is_finished());
         for (i, sub) in subs.iter().enumerate() {
             let _ = sub.listener().try_wait(|_| {});
             let wanted = hub.wants(&feeds[i]);
@@ -334,7 +341,16 @@ pub fn view(domain: &Domain, args: &ViewArgs) -> Result<Served> {
         tracing::debug!("view: termination requested");
     }
     stop.store(true, Ordering::SeqCst);
-    for c in clients {
+    let grace = Instant::now() + CLOSE_GRACE;
+    while Instant::now() < grace && clients.iter().any(|(c, _)| !c.is_finished()) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    for (c, shut) in clients {
+        if !c.is_finished()
+            && let Some(s) = shut
+        {
+            let _ = s.shutdown(std::net::Shutdown::Both);
+        }
         let _ = c.join();
     }
     served.dropped = dropped_total.load(Ordering::SeqCst);
