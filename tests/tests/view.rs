@@ -96,7 +96,7 @@ fn a_foxglove_client_subscribes_and_decodes_the_poses_the_mesh_publishes() {
     let mut watch = || seen.extend(poses.drain().unwrap());
 
     // A client that subscribes to everything and then reads nothing for
-    // 15 s, through a small receive buffer (the kernel's buffers hold some
+    // 15 s, through a small receive buffer (the kernel's buffers held about
     // 600 KB of its frames, its 32 KiB outbox the next; then the oldest go);
     // then the one that reads.
     let slow = client(
