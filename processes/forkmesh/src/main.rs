@@ -84,6 +84,9 @@ enum Command {
     /// per fault the recovery, per run the mission and the metres driven on
     /// a stale command.
     Chaos(chaos::ChaosArgs),
+    /// Serve the recorder's Foxglove channels live: a Foxglove WebSocket
+    /// server (default ws://127.0.0.1:8765) until Ctrl-C.
+    View(recorder::view::ViewArgs),
 }
 
 #[derive(Subcommand)]
@@ -140,6 +143,7 @@ fn main() {
         Some(Command::Record(args)) => record(&args),
         Some(Command::Replay(args)) => replay(&args),
         Some(Command::Chaos(args)) => chaos::run(args),
+        Some(Command::View(args)) => view(&args),
         Some(Command::Simulate(args)) => {
             action::offline::simulate(&args).map(|summary| println!("{summary}"))
         }
@@ -208,6 +212,13 @@ fn record(args: &recorder::record::RecordArgs) -> Result<()> {
     supervisor::die_with_parent();
     let (_, domain) = load()?;
     recorder::record::record(&domain, args).map(|_| ())
+}
+
+fn view(args: &recorder::view::ViewArgs) -> Result<()> {
+    shared::logging::init("view");
+    supervisor::die_with_parent();
+    let (_, domain) = load()?;
+    recorder::view::view(&domain, args).map(|_| ())
 }
 
 fn replay(args: &recorder::replay::ReplayArgs) -> Result<()> {
