@@ -340,7 +340,7 @@ const STEER_TOLERANCE_RAD: f64 = 0.1;
 /// predecessor left (whose file, with no summary, a reader that scans from
 /// the start still reads up to its torn end); stopped with the mesh, its
 /// segment is complete (the third-party reader opens it by its summary) and
-/// holds the mesh's topics.
+/// holds the mesh's topics and its processes' log lines.
 #[test]
 fn up_record_supervises_the_recorder_and_a_restart_writes_the_next_segment() {
     let mut t = TestMesh::new("record_up");
@@ -424,5 +424,21 @@ fn up_record_supervises_the_recorder_and_a_restart_writes_the_next_segment() {
         channels["/pose"]["count"].as_u64() > Some(10),
         "{:?}",
         channels["/pose"]
+    );
+    // The processes' log lines are in it too (their log files followed),
+    // up to the supervisor's last words before it stopped the recorder.
+    let log = json["log"].as_array().unwrap();
+    let said = |process: &str, text: &str| {
+        log.iter()
+            .any(|l| l[0] == process && l[2].as_str().is_some_and(|m| m.contains(text)))
+    };
+    assert!(
+        said("supervisor", "stopping the mesh"),
+        "{} log lines, none from the supervisor stopping: {log:?}",
+        log.len()
+    );
+    assert!(
+        said("sim", "stopping"),
+        "no line of the simulator's log as it stopped: {log:?}"
     );
 }

@@ -7,6 +7,7 @@
 pub mod catalog;
 pub mod foxglove;
 pub mod foxglove_ws;
+pub mod logs;
 pub mod record;
 pub mod replay;
 pub mod view;

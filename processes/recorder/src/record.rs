@@ -42,7 +42,15 @@ pub struct RecordArgs {
     /// what its predecessor wrote.
     #[arg(long)]
     pub segment: bool,
+    /// Also record the log lines of the mesh's processes from this folder
+    /// (`<process>.log`, on `/log`); default: $FORKMESH_LOG_DIR, which the
+    /// supervisor sets for its children.
+    #[arg(long)]
+    pub log_dir: Option<PathBuf>,
 }
+
+/// Foxglove channel of the processes' log lines.
+pub const LOG_CHANNEL: &str = "/log";
 
 /// The first of `file`, `<stem>.1.<ext>`, `<stem>.2.<ext>`, ... for which
 /// `exists` is false.
@@ -130,6 +138,12 @@ fn add_channels<W: std::io::Write + std::io::Seek>(
         let id = w.add_schema(name, "jsonschema", &schema)?;
         native.insert(topic, w.add_channel(id, topic, "json", &BTreeMap::new())?);
     }
+    let schema = serde_json::to_vec(&crate::foxglove::schema("foxglove.Log"))?;
+    let id = w.add_schema("foxglove.Log", "jsonschema", &schema)?;
+    native.insert(
+        LOG_CHANNEL,
+        w.add_channel(id, LOG_CHANNEL, "json", &BTreeMap::new())?,
+    );
     Ok(Channels { raw, native })
 }
 
@@ -179,11 +193,24 @@ pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
     let (tx, rx) = std::sync::mpsc::channel::<Taken>();
     let writer_entries = entries.clone();
     let output = args.output.clone();
+    let tail = args
+        .log_dir
+        .clone()
+        .or_else(shared::logging::log_dir)
+        .map(|d| crate::logs::Tail::new(&d));
     let writer = {
         let queue = queue.clone();
         std::thread::Builder::new()
             .name("mcap-writer".into())
-            .spawn(move || write_all(w, &channels, &writer_entries, natives, rx, &queue, &output))
+            .spawn(move || {
+                let sink = Sink {
+                    channels: &channels,
+                    entries: &writer_entries,
+                    natives,
+                    tail,
+                };
+                write_all(w, sink, rx, &queue, &output)
+            })
             .context("start the writer thread")?
     };
     let start = Instant::now();
@@ -294,11 +321,46 @@ impl Queue {
 
 /// The writer thread: raw payload, then its Foxglove messages, per sample;
 /// compression happens here, off the subscriber loop.
+/// What the writer thread writes with.
+struct Sink<'a> {
+    channels: &'a Channels,
+    entries: &'a [Entry],
+    natives: Natives,
+    /// The processes' log files, when there is a log folder.
+    tail: Option<crate::logs::Tail>,
+}
+
+/// The new log lines onto `/log`.
+fn write_logs(
+    w: &mut mcap::Writer<BufWriter<File>>,
+    sink: &mut Sink<'_>,
+    recorded: &mut Recorded,
+) -> mcap::McapResult<()> {
+    let (Some(tail), Some(&channel_id)) = (&mut sink.tail, sink.channels.native.get(LOG_CHANNEL))
+    else {
+        return Ok(());
+    };
+    for line in tail.poll() {
+        let now = wall_ns();
+        let n = crate::foxglove::log(now, line.level, &line.process, line.text);
+        let header = MessageHeader {
+            channel_id,
+            sequence: 0,
+            log_time: now,
+            publish_time: now,
+        };
+        w.write_to_known_channel(&header, n.json.to_string().as_bytes())?;
+        *recorded
+            .messages
+            .entry(LOG_CHANNEL.to_string())
+            .or_default() += 1;
+    }
+    Ok(())
+}
+
 fn write_all(
     mut w: mcap::Writer<BufWriter<File>>,
-    channels: &Channels,
-    entries: &[Entry],
-    mut natives: Natives,
+    mut sink: Sink<'_>,
     rx: std::sync::mpsc::Receiver<Taken>,
     queue: &Queue,
     output: &std::path::Path,
@@ -309,12 +371,14 @@ fn write_all(
     let mut failed = None;
     let mut flushed = Instant::now();
     loop {
-        // The chunk is closed and on disk every FLUSH_EVERY: a killed
-        // recorder loses at most that much (a torn chunk is unreadable).
+        // The log lines, then the chunk closed and on disk, every
+        // FLUSH_EVERY: a killed recorder loses at most that much (a torn
+        // chunk is unreadable).
         if flushed.elapsed() >= FLUSH_EVERY {
             flushed = Instant::now();
             if failed.is_none()
-                && let Err(e) = w.flush()
+                && let Err(e) =
+                    write_logs(&mut w, &mut sink, &mut recorded).and_then(|()| w.flush())
             {
                 failed = Some(e);
             }
@@ -328,10 +392,10 @@ fn write_all(
         if failed.is_some() {
             continue;
         }
-        let name = entries[t.index].name;
-        let (stamp, seq) = entries[t.index].header(&t.bytes).unwrap_or((0, 0));
+        let name = sink.entries[t.index].name;
+        let (stamp, seq) = sink.entries[t.index].header(&t.bytes).unwrap_or((0, 0));
         let header = MessageHeader {
-            channel_id: channels.raw[t.index],
+            channel_id: sink.channels.raw[t.index],
             sequence: seq as u32,
             log_time: t.log_time,
             publish_time: if stamp == 0 {
@@ -345,8 +409,8 @@ fn write_all(
             continue;
         }
         *recorded.messages.entry(name.to_string()).or_default() += 1;
-        for n in natives.convert(name, &t.bytes, |s| clock.wall(s)) {
-            let Some(&channel_id) = channels.native.get(n.topic) else {
+        for n in sink.natives.convert(name, &t.bytes, |s| clock.wall(s)) {
+            let Some(&channel_id) = sink.channels.native.get(n.topic) else {
                 continue;
             };
             let header = MessageHeader {
@@ -360,7 +424,13 @@ fn write_all(
             *recorded.messages.entry(n.topic.to_string()).or_default() += 1;
         }
     }
-    recorded.refused = natives.refused;
+    // The lines logged while the mesh stopped, before the file is closed.
+    if failed.is_none()
+        && let Err(e) = write_logs(&mut w, &mut sink, &mut recorded)
+    {
+        failed = Some(e);
+    }
+    recorded.refused = sink.natives.refused;
     let finished = w.finish();
     if let Some(e) = failed {
         return Err(e).context(format!("write {}", output.display()));
