@@ -1,0 +1,280 @@
+//! The fleet's roadmap: the map's via points as nodes and its edges as
+//! undirected lanes (config/maps/*.toml, `via_points` and `edges`), or a
+//! generated grid warehouse for tests and the bench. Node and edge names are
+//! the VDA 5050 `nodeId` and `edgeId`; an edge is one lane shared by both
+//! directions, so it is one resource for traffic control.
+
+use pathfinding::prelude::{dijkstra, dijkstra_all};
+use shared::map::Map;
+use std::collections::HashMap;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraphNode {
+    pub name: String,
+    pub x_m: f64,
+    pub y_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct GraphEdge {
+    pub name: String,
+    pub a: usize,
+    pub b: usize,
+    pub length_m: f64,
+}
+
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
+pub enum GraphError {
+    #[error("node `{0}` is declared twice")]
+    DuplicateNode(String),
+    #[error("edge {0}: unknown node `{1}`")]
+    UnknownNode(usize, String),
+    #[error("edge {0}: `{1}` to itself")]
+    Loop(usize, String),
+    #[error("edge {0}: `{1}`-`{2}` is declared twice")]
+    DuplicateEdge(usize, String, String),
+}
+
+#[derive(Debug, Clone, Default)]
+pub struct Graph {
+    pub nodes: Vec<GraphNode>,
+    pub edges: Vec<GraphEdge>,
+    /// Per node: (neighbour, edge).
+    adjacent: Vec<Vec<(usize, usize)>>,
+    by_name: HashMap<String, usize>,
+    edge_by_name: HashMap<String, usize>,
+}
+
+impl Graph {
+    /// Nodes `(name, x_m, y_m)` and undirected edges between named nodes;
+    /// an edge is named `a-b`.
+    pub fn new(nodes: &[(&str, f64, f64)], edges: &[(&str, &str)]) -> Result<Self, GraphError> {
+        let mut g = Graph::default();
+        for (name, x_m, y_m) in nodes {
+            g.add_node(name, *x_m, *y_m)?;
+        }
+        for (i, (a, b)) in edges.iter().enumerate() {
+            let ia = *g
+                .by_name
+                .get(*a)
+                .ok_or_else(|| GraphError::UnknownNode(i, a.to_string()))?;
+            let ib = *g
+                .by_name
+                .get(*b)
+                .ok_or_else(|| GraphError::UnknownNode(i, b.to_string()))?;
+            if ia == ib {
+                return Err(GraphError::Loop(i, a.to_string()));
+            }
+            if g.edge_between(ia, ib).is_some() {
+                return Err(GraphError::DuplicateEdge(i, a.to_string(), b.to_string()));
+            }
+            g.add_edge(ia, ib);
+        }
+        Ok(g)
+    }
+
+    /// The map's via points and edges (validated by [`Map::load`]).
+    pub fn from_map(map: &Map) -> Result<Self, GraphError> {
+        let nodes: Vec<(&str, f64, f64)> = map
+            .via_points
+            .iter()
+            .map(|v| (v.name.as_str(), v.x_m, v.y_m))
+            .collect();
+        let edges: Vec<(&str, &str)> = map
+            .edges
+            .iter()
+            .map(|[a, b]| (a.as_str(), b.as_str()))
+            .collect();
+        Self::new(&nodes, &edges)
+    }
+
+    /// A grid warehouse: `cols` x `rows` aisle crossings `g<c>_<r>`, `spacing_m`
+    /// apart, joined to their four neighbours, and at each crossing a dead-end
+    /// spur `s<c>_<r>` (a pick/drop location or a parking place, off the aisle
+    /// so that a truck standing there blocks no through way).
+    pub fn grid(cols: usize, rows: usize, spacing_m: f64) -> Self {
+        let mut g = Graph::default();
+        for r in 0..rows {
+            for c in 0..cols {
+                let (x, y) = (c as f64 * spacing_m, r as f64 * spacing_m);
+                g.add_node(&format!("g{c}_{r}"), x, y).expect("unique");
+            }
+        }
+        let at = |c: usize, r: usize| r * cols + c;
+        for r in 0..rows {
+            for c in 0..cols {
+                if c + 1 < cols {
+                    g.add_edge(at(c, r), at(c + 1, r));
+                }
+                if r + 1 < rows {
+                    g.add_edge(at(c, r), at(c, r + 1));
+                }
+            }
+        }
+        for r in 0..rows {
+            for c in 0..cols {
+                let (x, y) = (c as f64 * spacing_m, r as f64 * spacing_m);
+                let s = g
+                    .add_node(&format!("s{c}_{r}"), x + 0.3 * spacing_m, y + 0.3 * spacing_m)
+                    .expect("unique");
+                g.add_edge(at(c, r), s);
+            }
+        }
+        g
+    }
+
+    fn add_node(&mut self, name: &str, x_m: f64, y_m: f64) -> Result<usize, GraphError> {
+        if self.by_name.contains_key(name) {
+            return Err(GraphError::DuplicateNode(name.into()));
+        }
+        let i = self.nodes.len();
+        self.nodes.push(GraphNode {
+            name: name.into(),
+            x_m,
+            y_m,
+        });
+        self.adjacent.push(Vec::new());
+        self.by_name.insert(name.into(), i);
+        Ok(i)
+    }
+
+    fn add_edge(&mut self, a: usize, b: usize) -> usize {
+        let (na, nb) = (&self.nodes[a], &self.nodes[b]);
+        let length_m = (na.x_m - nb.x_m).hypot(na.y_m - nb.y_m);
+        let name = format!("{}-{}", na.name, nb.name);
+        let e = self.edges.len();
+        self.edge_by_name.insert(name.clone(), e);
+        self.edges.push(GraphEdge {
+            name,
+            a,
+            b,
+            length_m,
+        });
+        self.adjacent[a].push((b, e));
+        self.adjacent[b].push((a, e));
+        e
+    }
+
+    pub fn node(&self, name: &str) -> Option<usize> {
+        self.by_name.get(name).copied()
+    }
+
+    pub fn edge(&self, name: &str) -> Option<usize> {
+        self.edge_by_name.get(name).copied()
+    }
+
+    pub fn edge_between(&self, a: usize, b: usize) -> Option<usize> {
+        self.adjacent
+            .get(a)?
+            .iter()
+            .find(|(n, _)| *n == b)
+            .map(|(_, e)| *e)
+    }
+
+    pub fn neighbours(&self, a: usize) -> &[(usize, usize)] {
+        &self.adjacent[a]
+    }
+
+    /// The shortest way from `from` to `to` (nodes, first and last
+    /// included) and its length, m, through no node for which `blocked` is
+    /// true (`from` and `to` excepted).
+    pub fn shortest(
+        &self,
+        from: usize,
+        to: usize,
+        blocked: impl Fn(usize) -> bool,
+    ) -> Option<(Vec<usize>, f64)> {
+        let (path, mm) = dijkstra(
+            &from,
+            |&n| {
+                self.adjacent[n]
+                    .iter()
+                    .filter(|(m, _)| *m == to || !blocked(*m))
+                    .map(|&(m, e)| (m, (self.edges[e].length_m * 1000.0).round() as u64))
+                    .collect::<Vec<_>>()
+            },
+            |&n| n == to,
+        )?;
+        Some((path, mm as f64 / 1000.0))
+    }
+
+    /// The length of the shortest way from `from` to every node, m
+    /// (infinite where there is none).
+    pub fn distances_from(&self, from: usize) -> Vec<f64> {
+        let parents = dijkstra_all(&from, |&n| {
+            self.adjacent[n]
+                .iter()
+                .map(|&(m, e)| (m, (self.edges[e].length_m * 1000.0).round() as u64))
+                .collect::<Vec<_>>()
+        });
+        let mut d = vec![f64::INFINITY; self.nodes.len()];
+        d[from] = 0.0;
+        for (n, (_, mm)) in parents {
+            d[n] = mm as f64 / 1000.0;
+        }
+        d
+    }
+
+    /// The length of the shortest way, m, blocking nothing.
+    pub fn distance(&self, from: usize, to: usize) -> Option<f64> {
+        self.shortest(from, to, |_| false).map(|(_, d)| d)
+    }
+
+    /// Length of a way given as nodes, m.
+    pub fn length(&self, way: &[usize]) -> f64 {
+        way.windows(2)
+            .map(|w| {
+                self.edge_between(w[0], w[1])
+                    .map_or(f64::INFINITY, |e| self.edges[e].length_m)
+            })
+            .sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn the_warehouse_maps_graph_is_the_fleets_roadmap() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let map = Map::load(&root.join("config/maps/warehouse.toml")).unwrap();
+        let g = Graph::from_map(&map).unwrap();
+        assert_eq!(g.nodes.len(), 8);
+        assert_eq!(g.edges.len(), 9);
+        let (v1, v4) = (g.node("v1").unwrap(), g.node("v4").unwrap());
+        let (way, len) = g.shortest(v1, v4, |_| false).unwrap();
+        let names: Vec<&str> = way.iter().map(|&n| g.nodes[n].name.as_str()).collect();
+        // Up the west side and along the middle aisle (9 + 8.8 + 9 + 9 m)
+        // ties with the south aisle and up the east side (18 + 8.8 m).
+        assert!((len - 26.8).abs() < 1e-9, "{names:?} {len}");
+        // Blocking v2 leaves the way by v6 and v5.
+        let (way, _) = g
+            .shortest(v1, v4, |n| n == g.node("v2").unwrap())
+            .unwrap();
+        let names: Vec<&str> = way.iter().map(|&n| g.nodes[n].name.as_str()).collect();
+        assert_eq!(names, ["v1", "v6", "v5", "v4"]);
+    }
+
+    #[test]
+    fn a_grid_has_its_crossings_and_spurs() {
+        let g = Graph::grid(3, 2, 2.0);
+        assert_eq!(g.nodes.len(), 12);
+        // 2 rows x 2 + 3 columns x 1 aisle edges, 6 spurs.
+        assert_eq!(g.edges.len(), 4 + 3 + 6);
+        let (a, b) = (g.node("s0_0").unwrap(), g.node("s2_1").unwrap());
+        let (way, _) = g.shortest(a, b, |_| false).unwrap();
+        assert_eq!(way.len(), 6, "spur, 4 crossings, spur");
+        assert!(g.edge("g0_0-s0_0").is_some());
+    }
+
+    #[test]
+    fn bad_graphs_are_refused() {
+        assert_eq!(
+            Graph::new(&[("a", 0.0, 0.0)], &[("a", "b")]).unwrap_err(),
+            GraphError::UnknownNode(0, "b".into())
+        );
+        assert!(Graph::new(&[("a", 0.0, 0.0), ("a", 1.0, 0.0)], &[]).is_err());
+    }
+}
