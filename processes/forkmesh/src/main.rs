@@ -5,6 +5,7 @@
 
 mod args;
 mod drive;
+mod fleet;
 mod mission;
 mod operator;
 mod status;
@@ -62,6 +63,12 @@ enum Command {
     },
     /// Remove what a killed mesh left behind: dead nodes' resources, stale files.
     Clean,
+    /// The fleet (VDA 5050): `fleet messages --out DIR` writes the messages
+    /// of a scripted run of the manager and vehicle cores.
+    Fleet {
+        #[command(subcommand)]
+        what: fleet::FleetCommand,
+    },
     /// Benchmarks of the whole mesh.
     Bench {
         #[command(subcommand)]
@@ -80,6 +87,9 @@ enum BenchWhat {
     /// Run a mission N times (`up --sim --mission`, each in its own domain)
     /// and report min / median / max of its figures: a table and JSON.
     Mission(mission::bench::BenchArgs),
+    /// The fleet manager's planning time per order with 3, 20 and 100
+    /// simulated vehicles on a grid warehouse (pure logic, no processes).
+    Fleet(fleet::BenchArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -125,6 +135,10 @@ fn main() {
         Some(Command::Bench {
             what: BenchWhat::Mission(args),
         }) => mission::bench::run(args),
+        Some(Command::Bench {
+            what: BenchWhat::Fleet(args),
+        }) => fleet::bench(args),
+        Some(Command::Fleet { what }) => fleet::run(what),
         Some(Command::Record(args)) => record(&args),
         Some(Command::Replay(args)) => replay(&args),
         Some(Command::Simulate(args)) => {
