@@ -107,7 +107,10 @@ fn make_env() -> Result<PathBuf, String> {
         Duration::from_secs(600),
     )?;
     run_to_end(
-        Command::new(&python).args(["-c", "import minimalmodbus, serial, mcap, jsonschema, rfc3339_validator"]),
+        Command::new(&python).args([
+            "-c",
+            "import minimalmodbus, serial, mcap, jsonschema, rfc3339_validator",
+        ]),
         Duration::from_secs(30),
     )?;
     let tmp = venv.join(".forkmesh-requirements.tmp");

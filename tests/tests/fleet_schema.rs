@@ -56,7 +56,10 @@ fn read(dir: &Path) -> Vec<(String, Json)> {
         .into_iter()
         .map(|p| {
             let name = p.file_name().unwrap().to_string_lossy().to_string();
-            (name, serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap())
+            (
+                name,
+                serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap(),
+            )
         })
         .collect()
 }
@@ -83,12 +86,18 @@ fn every_message_of_the_manager_and_the_vehicles_is_valid_against_the_vda5050_sc
     // The run has what the schemas are asked about, not only the easy parts.
     let orders = kind("order");
     assert!(orders.iter().any(|o| o["orderUpdateId"] == 0), "new orders");
-    assert!(orders.iter().any(|o| o["orderUpdateId"].as_u64() > Some(0)), "updates");
-    assert!(orders.iter().any(|o| o["nodes"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|n| n["released"] == false)), "a horizon");
+    assert!(
+        orders.iter().any(|o| o["orderUpdateId"].as_u64() > Some(0)),
+        "updates"
+    );
+    assert!(
+        orders.iter().any(|o| o["nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|n| n["released"] == false)),
+        "a horizon"
+    );
     let instant: Vec<String> = kind("instantActions")
         .iter()
         .flat_map(|m| m["actions"].as_array().unwrap().iter())
@@ -98,8 +107,18 @@ fn every_message_of_the_manager_and_the_vehicles_is_valid_against_the_vda5050_sc
         assert!(instant.iter().any(|i| i == a), "{a} in {instant:?}");
     }
     let states = kind("state");
-    assert!(states.iter().any(|s| !s["errors"].as_array().unwrap().is_empty()), "a rejection");
-    assert!(states.iter().any(|s| !s["loads"].as_array().unwrap().is_empty()), "a load");
+    assert!(
+        states
+            .iter()
+            .any(|s| !s["errors"].as_array().unwrap().is_empty()),
+        "a rejection"
+    );
+    assert!(
+        states
+            .iter()
+            .any(|s| !s["loads"].as_array().unwrap().is_empty()),
+        "a load"
+    );
     assert!(states.iter().any(|s| s["driving"] == true));
     let connections: Vec<&str> = kind("connection")
         .iter()
@@ -111,13 +130,24 @@ fn every_message_of_the_manager_and_the_vehicles_is_valid_against_the_vda5050_sc
     let (ok, verdict) = validate(&out.0);
     assert!(ok, "invalid messages: {verdict:#}");
     assert_eq!(verdict["files"].as_u64(), Some(files.len() as u64));
-    for k in ["order", "instantActions", "state", "connection", "factsheet"] {
+    for k in [
+        "order",
+        "instantActions",
+        "state",
+        "connection",
+        "factsheet",
+    ] {
         assert!(verdict["counts"][k].as_u64() > Some(0), "{k}: {verdict}");
     }
 
     // The validator does fail: the same messages, three of them broken.
     let bad = TempDir::new("broken");
-    let pick = |k: &str| files.iter().find(|(n, _)| n.split('-').nth(1) == Some(k)).unwrap();
+    let pick = |k: &str| {
+        files
+            .iter()
+            .find(|(n, _)| n.split('-').nth(1) == Some(k))
+            .unwrap()
+    };
     let (name, state) = pick("state");
     let mut state = state.clone();
     state.as_object_mut().unwrap().remove("driving");
@@ -133,7 +163,11 @@ fn every_message_of_the_manager_and_the_vehicles_is_valid_against_the_vda5050_sc
     let (ok, verdict) = validate(&bad.0);
     assert!(!ok, "{verdict}");
     let errors = verdict["errors"].to_string();
-    for why in ["'driving' is a required property", "-1 is less than the minimum of 0", "is not a 'date-time'"] {
+    for why in [
+        "'driving' is a required property",
+        "-1 is less than the minimum of 0",
+        "is not a 'date-time'",
+    ] {
         assert!(errors.contains(why), "{why} in {errors}");
     }
 }

@@ -115,7 +115,11 @@ impl Graph {
             for c in 0..cols {
                 let (x, y) = (c as f64 * spacing_m, r as f64 * spacing_m);
                 let s = g
-                    .add_node(&format!("s{c}_{r}"), x + 0.3 * spacing_m, y + 0.3 * spacing_m)
+                    .add_node(
+                        &format!("s{c}_{r}"),
+                        x + 0.3 * spacing_m,
+                        y + 0.3 * spacing_m,
+                    )
                     .expect("unique");
                 g.add_edge(at(c, r), s);
             }
@@ -250,9 +254,7 @@ mod tests {
         // ties with the south aisle and up the east side (18 + 8.8 m).
         assert!((len - 26.8).abs() < 1e-9, "{names:?} {len}");
         // Blocking v2 leaves the way by v6 and v5.
-        let (way, _) = g
-            .shortest(v1, v4, |n| n == g.node("v2").unwrap())
-            .unwrap();
+        let (way, _) = g.shortest(v1, v4, |n| n == g.node("v2").unwrap()).unwrap();
         let names: Vec<&str> = way.iter().map(|&n| g.nodes[n].name.as_str()).collect();
         assert_eq!(names, ["v1", "v6", "v5", "v4"]);
     }

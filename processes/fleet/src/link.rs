@@ -195,7 +195,10 @@ impl Link {
         if order.header.version.split('.').next() != Some("2") {
             return Err(reject(
                 VALIDATION_ERROR,
-                format!("protocol version {} (this link speaks 2.x)", order.header.version),
+                format!(
+                    "protocol version {} (this link speaks 2.x)",
+                    order.header.version
+                ),
             ));
         }
         let same = order.order_id == self.order_id && !self.order_id.is_empty();
@@ -218,13 +221,20 @@ impl Link {
         if edges.len() + 1 != nodes.len() {
             return Err(reject(
                 VALIDATION_ERROR,
-                format!("{} nodes need {} edges, not {}", nodes.len(), nodes.len() - 1, edges.len()),
+                format!(
+                    "{} nodes need {} edges, not {}",
+                    nodes.len(),
+                    nodes.len() - 1,
+                    edges.len()
+                ),
             ));
         }
         for n in nodes {
             if self.graph.node(&n.node_id).is_none() {
-                return Err(reject(VALIDATION_ERROR, format!("unknown node `{}`", n.node_id))
-                    .with("nodeId", &n.node_id));
+                return Err(
+                    reject(VALIDATION_ERROR, format!("unknown node `{}`", n.node_id))
+                        .with("nodeId", &n.node_id),
+                );
             }
         }
         for (i, e) in edges.iter().enumerate() {
@@ -237,11 +247,15 @@ impl Link {
             if !joins {
                 return Err(reject(
                     VALIDATION_ERROR,
-                    format!("edge `{}` does not join `{a}` to `{b}` on the map", e.edge_id),
+                    format!(
+                        "edge `{}` does not join `{a}` to `{b}` on the map",
+                        e.edge_id
+                    ),
                 )
                 .with("edgeId", &e.edge_id));
             }
-            if nodes[i].sequence_id + 1 != e.sequence_id || e.sequence_id + 1 != nodes[i + 1].sequence_id
+            if nodes[i].sequence_id + 1 != e.sequence_id
+                || e.sequence_id + 1 != nodes[i + 1].sequence_id
             {
                 return Err(reject(
                     VALIDATION_ERROR,
@@ -275,7 +289,10 @@ impl Link {
                 if !Self::can_do(&a.action_type) {
                     return Err(reject(
                         ORDER_ERROR,
-                        format!("action `{}` at `{}`: this vehicle cannot do it", a.action_type, n.node_id),
+                        format!(
+                            "action `{}` at `{}`: this vehicle cannot do it",
+                            a.action_type, n.node_id
+                        ),
                     )
                     .with("nodeId", &n.node_id)
                     .with("actionId", &a.action_id));
@@ -318,7 +335,10 @@ impl Link {
             if first.node_id != *here {
                 return Err(reject(
                     NO_ROUTE_ERROR,
-                    format!("the order starts at `{}`, the vehicle stands at `{here}`", first.node_id),
+                    format!(
+                        "the order starts at `{}`, the vehicle stands at `{here}`",
+                        first.node_id
+                    ),
                 )
                 .with("nodeId", &first.node_id));
             }
@@ -331,7 +351,11 @@ impl Link {
         let mut edges = order.edges.clone();
         if order.order_id == self.order_id {
             // Keep the base driven so far, replace the rest from the stitching node.
-            let keep = self.nodes.iter().position(|n| !n.released).unwrap_or(self.nodes.len());
+            let keep = self
+                .nodes
+                .iter()
+                .position(|n| !n.released)
+                .unwrap_or(self.nodes.len());
             self.nodes.truncate(keep);
             self.edges.truncate(keep);
             // The stitching node's actions were sent with the base: only new ones join.
@@ -339,7 +363,12 @@ impl Link {
             let fresh: Vec<v::Action> = stitch
                 .actions
                 .into_iter()
-                .filter(|a| !self.action_states.iter().any(|s| s.action_id == a.action_id))
+                .filter(|a| {
+                    !self
+                        .action_states
+                        .iter()
+                        .any(|s| s.action_id == a.action_id)
+                })
                 .collect();
             if let Some(last) = self.nodes.last_mut() {
                 last.actions.extend(fresh);
@@ -360,7 +389,11 @@ impl Link {
         self.order_update_id = order.order_update_id;
         for n in &self.nodes {
             for a in &n.actions {
-                if !self.action_states.iter().any(|s| s.action_id == a.action_id) {
+                if !self
+                    .action_states
+                    .iter()
+                    .any(|s| s.action_id == a.action_id)
+                {
                     self.action_states.push(waiting(a));
                 }
             }
@@ -371,7 +404,11 @@ impl Link {
 
     fn push_actions(&mut self, actions: &[v::Action], now: bool) {
         for a in actions {
-            if !self.action_states.iter().any(|s| s.action_id == a.action_id) {
+            if !self
+                .action_states
+                .iter()
+                .any(|s| s.action_id == a.action_id)
+            {
                 self.action_states.push(waiting(a));
             }
             if now {
@@ -403,8 +440,12 @@ impl Link {
                 action_id: a.action_id.clone(),
                 action_type: Some(a.action_type.clone()),
                 action_status: status,
-                result_description: (status == ActionStatus::Failed)
-                    .then(|| format!("`{}` is not an instant action of this vehicle", a.action_type)),
+                result_description: (status == ActionStatus::Failed).then(|| {
+                    format!(
+                        "`{}` is not an instant action of this vehicle",
+                        a.action_type
+                    )
+                }),
             });
         }
         if self.cancel.is_some() && self.along_m == 0.0 {
@@ -429,7 +470,11 @@ impl Link {
                 s.action_status = ActionStatus::Finished;
             }
         }
-        self.here.retain(|a| self.running.as_ref().is_some_and(|r| r.action_id == a.action_id));
+        self.here.retain(|a| {
+            self.running
+                .as_ref()
+                .is_some_and(|r| r.action_id == a.action_id)
+        });
         self.nodes.clear();
         self.edges.clear();
     }
@@ -510,10 +555,18 @@ impl Link {
         let Some(e) = self.on_edge() else {
             return (a.x_m, a.y_m, 0.0);
         };
-        let b = &g.nodes[if g.edges[e].a == self.node { g.edges[e].b } else { g.edges[e].a }];
+        let b = &g.nodes[if g.edges[e].a == self.node {
+            g.edges[e].b
+        } else {
+            g.edges[e].a
+        }];
         let f = (self.along_m / g.edges[e].length_m).min(1.0);
         let theta = (b.y_m - a.y_m).atan2(b.x_m - a.x_m);
-        (a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m), theta)
+        (
+            a.x_m + f * (b.x_m - a.x_m),
+            a.y_m + f * (b.y_m - a.y_m),
+            theta,
+        )
     }
 
     /// The state message (headerId counts up per state sent).
@@ -587,7 +640,12 @@ impl Link {
     }
 
     /// The connection message (`ONLINE`, or the last will's `CONNECTIONBROKEN`).
-    pub fn connection(&self, header_id: u32, stamp_ms: u64, state: v::ConnectionState) -> v::Connection {
+    pub fn connection(
+        &self,
+        header_id: u32,
+        stamp_ms: u64,
+        state: v::ConnectionState,
+    ) -> v::Connection {
         v::Connection {
             header: Header::new(header_id, stamp_ms, &self.serial),
             connection_state: state,

@@ -60,7 +60,9 @@ impl World {
         let mut links = Vec::new();
         for (serial, node) in vehicles {
             manager.add_vehicle(serial, node)?;
-            let n = graph.node(node).ok_or_else(|| format!("unknown node `{node}`"))?;
+            let n = graph
+                .node(node)
+                .ok_or_else(|| format!("unknown node `{node}`"))?;
             links.push(Link::new(serial, Arc::clone(&graph), n));
         }
         let n = links.len();
@@ -123,7 +125,8 @@ impl World {
             match m {
                 Outgoing::Order(o) => {
                     if let Verdict::Rejected(r) = self.links[i].on_order(&o) {
-                        self.rejected.push((o.header.serial_number.clone(), r.description));
+                        self.rejected
+                            .push((o.header.serial_number.clone(), r.description));
                     }
                 }
                 Outgoing::InstantActions(a) => self.links[i].on_instant_actions(&a),
@@ -188,7 +191,9 @@ impl World {
             if moved == 0.0 && self.links[i].held_up() {
                 waiting += 1;
                 self.driven[i].waited_s += dt_s;
-                let here = self.manager.graph().nodes[self.links[i].node()].name.clone();
+                let here = self.manager.graph().nodes[self.links[i].node()]
+                    .name
+                    .clone();
                 if self.driven[i].waited_at.last() != Some(&here) {
                     self.driven[i].waited_at.push(here);
                 }

@@ -125,7 +125,11 @@ fn the_link_rejects_what_it_cannot_follow_whole_with_the_reason_in_its_errors() 
     };
     let mut cases: Vec<(v::Order, &str, &str)> = vec![
         // A new order while o1 runs.
-        (same_but(&|_| {}), link::ORDER_ERROR, "while order `o1` runs"),
+        (
+            same_but(&|_| {}),
+            link::ORDER_ERROR,
+            "while order `o1` runs",
+        ),
         // An update going back.
         (
             order("t1", "o1", 2, &[("w", true), ("c", true)], 2),
@@ -156,14 +160,22 @@ fn the_link_rejects_what_it_cannot_follow_whole_with_the_reason_in_its_errors() 
         blocking_type: v::BlockingType::Hard,
         action_parameters: Vec::new(),
     });
-    cases.push((weld, link::ORDER_ERROR, "`weld` at `c`: this vehicle cannot do it"));
+    cases.push((
+        weld,
+        link::ORDER_ERROR,
+        "`weld` at `c`: this vehicle cannot do it",
+    ));
     let mut gap = order("t1", "o1", 4, &[("w", true), ("c", false), ("e", true)], 2);
     gap.edges[1].released = true;
     cases.push((gap, link::VALIDATION_ERROR, "base"));
     for (o, kind, why) in cases {
         let r = rejected(l.on_order(&o));
         assert_eq!(r.error_type, kind, "{}", r.description);
-        assert!(r.description.contains(why), "{} (wanted {why})", r.description);
+        assert!(
+            r.description.contains(why),
+            "{} (wanted {why})",
+            r.description
+        );
         let s = l.state(0);
         let e = s.errors.last().unwrap();
         assert_eq!(e.error_type, kind);
@@ -182,7 +194,11 @@ fn the_link_rejects_what_it_cannot_follow_whole_with_the_reason_in_its_errors() 
     let mut idle = link_at("kw");
     let r = rejected(idle.on_order(&order("t1", "o9", 0, &[("w", true), ("c", true)], 0)));
     assert_eq!(r.error_type, link::NO_ROUTE_ERROR);
-    assert!(r.description.contains("stands at `kw`"), "{}", r.description);
+    assert!(
+        r.description.contains("stands at `kw`"),
+        "{}",
+        r.description
+    );
     assert_eq!(idle.state(0).order_id, "");
 }
 
@@ -290,11 +306,19 @@ fn a_head_on_on_a_single_lane_waits_at_its_end_and_does_not_lock() {
     w.run(300.0).unwrap();
     assert!(all_done(&w), "{:?}", done_by(&w));
     let waits: f64 = w.driven.iter().map(|d| d.waited_s).sum();
-    assert!(waits > 0.0, "one of them waits for the lane: {:?}", w.driven);
+    assert!(
+        waits > 0.0,
+        "one of them waits for the lane: {:?}",
+        w.driven
+    );
     // Nobody waited inside the lane: only at its ends' junctions or spurs.
     for d in &w.driven {
         for n in &d.waited_at {
-            assert!(!n.starts_with('l'), "waited in the lane at {n}: {:?}", w.driven);
+            assert!(
+                !n.starts_with('l'),
+                "waited in the lane at {n}: {:?}",
+                w.driven
+            );
         }
     }
 }
@@ -348,7 +372,10 @@ fn three_trucks_each_wanting_the_next_ones_junction_do_not_lock() {
 struct Lcg(u64);
 impl Lcg {
     fn below(&mut self, n: usize) -> usize {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((self.0 >> 33) % n as u64) as usize
     }
 }
@@ -364,15 +391,25 @@ fn grid_world(cols: usize, rows: usize, n: usize, tasks: usize, seed: u64) -> Wo
     for i in (1..spurs.len()).rev() {
         spurs.swap(i, rng.below(i + 1));
     }
-    let homes: Vec<(String, String)> = (0..n).map(|i| (format!("t{i}"), spurs[i].clone())).collect();
-    let refs: Vec<(&str, &str)> = homes.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+    let homes: Vec<(String, String)> = (0..n)
+        .map(|i| (format!("t{i}"), spurs[i].clone()))
+        .collect();
+    let refs: Vec<(&str, &str)> = homes
+        .iter()
+        .map(|(a, b)| (a.as_str(), b.as_str()))
+        .collect();
     let mut w = World::new(g, &refs).unwrap();
     let stations = &spurs[n..];
     for t in 0..tasks {
         let from = rng.below(stations.len());
         let to = (from + 1 + rng.below(stations.len() - 1)) % stations.len();
-        w.task(&format!("T{t}"), &format!("P{t}"), &stations[from], &stations[to])
-            .unwrap();
+        w.task(
+            &format!("T{t}"),
+            &format!("P{t}"),
+            &stations[from],
+            &stations[to],
+        )
+        .unwrap();
     }
     w
 }
@@ -383,7 +420,10 @@ fn twenty_trucks_on_a_grid_finish_sixty_tasks_without_a_conflict_or_a_lock() {
         let mut w = grid_world(8, 8, 20, 60, seed);
         w.run(3000.0).unwrap_or_else(|e| panic!("seed {seed}: {e}"));
         assert!(all_done(&w), "seed {seed}: {:?}", done_by(&w));
-        assert!(w.max_waiting > 0, "seed {seed}: traffic control had no work");
+        assert!(
+            w.max_waiting > 0,
+            "seed {seed}: traffic control had no work"
+        );
         let busy = w.driven.iter().filter(|d| d.distance_m > 0.0).count();
         assert!(busy >= 10, "seed {seed}: {busy} trucks drove");
     }
@@ -398,9 +438,9 @@ fn a_lost_trucks_unstarted_tasks_go_to_the_others_and_its_place_stays_blocked() 
     let had: Vec<String> = w
         .manager
         .tasks()
-        .filter(|(_, s)| {
-            matches!(s, TaskStatus::Assigned(by) | TaskStatus::Running(by) if by == "t2")
-        })
+        .filter(
+            |(_, s)| matches!(s, TaskStatus::Assigned(by) | TaskStatus::Running(by) if by == "t2"),
+        )
         .map(|(t, _)| t.id.clone())
         .collect();
     assert!(!had.is_empty(), "t2 had work: {:?}", done_by(&w));
@@ -417,7 +457,10 @@ fn a_lost_trucks_unstarted_tasks_go_to_the_others_and_its_place_stays_blocked() 
         assert_ne!(by, "done t2", "{id}");
     }
     assert!(
-        w.manager.events.iter().any(|e| e.text.contains("back in the queue")),
+        w.manager
+            .events
+            .iter()
+            .any(|e| e.text.contains("back in the queue")),
         "{:?}",
         w.manager.events
     );
@@ -448,16 +491,18 @@ fn a_task_whose_pallet_is_on_a_lost_trucks_fork_is_reported_not_reassigned() {
             assert_eq!(*s, TaskStatus::Stranded(serial.clone()));
             stranded += 1;
         } else {
-            assert!(matches!(s, TaskStatus::Done(by) if *by != serial), "{} {s:?}", t.id);
+            assert!(
+                matches!(s, TaskStatus::Done(by) if *by != serial),
+                "{} {s:?}",
+                t.id
+            );
         }
     }
     assert_eq!(stranded, 1);
-    assert!(
-        w.manager
-            .events
-            .iter()
-            .any(|e| e.text.contains(&format!("pallet {pallet} on lost {serial}'s fork")))
-    );
+    assert!(w.manager.events.iter().any(|e| {
+        e.text
+            .contains(&format!("pallet {pallet} on lost {serial}'s fork"))
+    }));
 }
 
 #[test]
@@ -496,7 +541,12 @@ fn the_manager_never_releases_what_another_holds() {
     // the rest of its route (through c) stays horizon.
     assert_eq!(released(orders[0]), ["pw", "w", "kw", "w", "c", "e", "ke"]);
     assert_eq!(released(orders[1]), ["ps", "s", "ks", "s"]);
-    assert!(orders[1].nodes.iter().any(|n| n.node_id == "c" && !n.released));
+    assert!(
+        orders[1]
+            .nodes
+            .iter()
+            .any(|n| n.node_id == "c" && !n.released)
+    );
     let held = m.reservations();
     let c = crate::traffic::Resource::Node(g.node("c").unwrap());
     assert!(held.contains(&(c, "t1")));
@@ -520,7 +570,8 @@ fn stress_many_seeds_and_losses() {
     let mut locked = Vec::new();
     for seed in 1..=seeds {
         let mut w = grid_world(8, 8, 20, 60, seed);
-        w.run(5000.0).unwrap_or_else(|e| panic!("seed {seed}, no loss: {e}"));
+        w.run(5000.0)
+            .unwrap_or_else(|e| panic!("seed {seed}, no loss: {e}"));
         let mut w = grid_world(8, 8, 20, 60, seed);
         for _ in 0..(seed * 7 % 200) {
             w.tick().unwrap_or_else(|e| panic!("seed {seed}: {e}"));
@@ -528,9 +579,7 @@ fn stress_many_seeds_and_losses() {
         w.lose(&format!("t{}", seed % 20));
         match w.run(5000.0) {
             Ok(_) => {}
-            Err(e) if e.contains("deadlock") || e.contains("not settled") => {
-                locked.push(seed)
-            }
+            Err(e) if e.contains("deadlock") || e.contains("not settled") => locked.push(seed),
             Err(e) => panic!("seed {seed}: {e}\n{}", w.manager.waits().join("\n")),
         }
     }

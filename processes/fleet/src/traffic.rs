@@ -119,7 +119,7 @@ impl Route {
 
     /// Resource `k` of the route: nodes and edges alternate, node 0 first.
     fn resource(&self, k: usize) -> Resource {
-        if k % 2 == 0 {
+        if k.is_multiple_of(2) {
             Resource::Node(self.nodes[k / 2])
         } else {
             Resource::Edge(self.edges[k / 2])
@@ -302,7 +302,8 @@ impl Manager {
             Resource::Node(n) => g.nodes[n].name.clone(),
             Resource::Edge(e) => g.edges[e].name.clone(),
         };
-        let serial = |i: Option<usize>| i.map_or("-".to_string(), |i| self.vehicles[i].serial.clone());
+        let serial =
+            |i: Option<usize>| i.map_or("-".to_string(), |i| self.vehicles[i].serial.clone());
         let mut out = Vec::new();
         for (i, v) in self.vehicles.iter().enumerate() {
             let Some(route) = &v.route else { continue };
@@ -317,7 +318,10 @@ impl Manager {
                     format!(
                         "{} (queue {:?}, held by {})",
                         name(r),
-                        self.queues[j].iter().map(|&q| serial(Some(q))).collect::<Vec<_>>(),
+                        self.queues[j]
+                            .iter()
+                            .map(|&q| serial(Some(q)))
+                            .collect::<Vec<_>>(),
                         serial(self.held[j])
                     )
                 })
@@ -398,7 +402,10 @@ impl Manager {
                 }
             }
             if moved {
-                let text = format!("{}: a cycle of waits broken, goes first", self.vehicles[a].serial);
+                let text = format!(
+                    "{}: a cycle of waits broken, goes first",
+                    self.vehicles[a].serial
+                );
                 self.log(text);
                 if self.release(a) {
                     out.push(self.update_message(a));
@@ -424,7 +431,10 @@ impl Manager {
             return Vec::new();
         }
         self.vehicles[i].lost = true;
-        self.log(format!("{serial} lost at {}", self.graph.nodes[self.vehicles[i].node].name));
+        self.log(format!(
+            "{serial} lost at {}",
+            self.graph.nodes[self.vehicles[i].node].name
+        ));
         // Its last place: the node of its last state, and the edge and
         // node after it when released (a state comes with every node
         // reached, so it is at most one edge further on).
@@ -496,7 +506,10 @@ impl Manager {
         let route = self.vehicles[w].route.clone()?;
         let from = route.nodes[route.released];
         let blocked = self.blocked_nodes(w);
-        let pick = route.pick_at.filter(|&p| p > route.released).map(|p| route.nodes[p]);
+        let pick = route
+            .pick_at
+            .filter(|&p| p > route.released)
+            .map(|p| route.nodes[p]);
         let Some((way, pick_at)) = self.way(from, pick, route.goal(), &blocked) else {
             return self.cut_short(w);
         };
@@ -522,7 +535,10 @@ impl Manager {
             let r = self.res(new.resource(k));
             self.push_ticket(r, w);
         }
-        let text = format!("{} replanned around a lost vehicle", self.vehicles[w].serial);
+        let text = format!(
+            "{} replanned around a lost vehicle",
+            self.vehicles[w].serial
+        );
         self.log(text);
         self.vehicles[w].route = Some(new);
         self.release(w);
@@ -609,7 +625,8 @@ impl Manager {
     fn cut_off(&self, at: usize, t: usize) -> bool {
         let lost = self.lost_places();
         let task = &self.tasks[t].0;
-        let (Some(from), Some(to)) = (self.graph.node(&task.from), self.graph.node(&task.to)) else {
+        let (Some(from), Some(to)) = (self.graph.node(&task.from), self.graph.node(&task.to))
+        else {
             return true;
         };
         self.way(at, Some(from), to, &lost).is_none()
@@ -660,7 +677,10 @@ impl Manager {
             at = to;
         }
         for (a, b) in legs {
-            let d = self.distances.entry(a).or_insert_with(|| g.distances_from(a))[b];
+            let d = self
+                .distances
+                .entry(a)
+                .or_insert_with(|| g.distances_from(a))[b];
             if !d.is_finite() {
                 return None;
             }
@@ -729,7 +749,10 @@ impl Manager {
             let to = self.graph.node(&self.tasks[t].0.to)?;
             if self.way(at, None, to, &lost).is_none() {
                 self.vehicles[w].resume = None;
-                self.cut(t, &format!(" (pallet on {}'s fork)", self.vehicles[w].serial));
+                self.cut(
+                    t,
+                    &format!(" (pallet on {}'s fork)", self.vehicles[w].serial),
+                );
             }
         }
         if let Some(&t) = self.vehicles[w].queue.front()
@@ -828,7 +851,10 @@ impl Manager {
         };
         let mut released = route.released;
         while released + 1 < route.nodes.len() && released < route.reached + self.lookahead {
-            let (e, n) = (route.resource(2 * released + 1), route.resource(2 * released + 2));
+            let (e, n) = (
+                route.resource(2 * released + 1),
+                route.resource(2 * released + 2),
+            );
             let free = |r: Resource| {
                 let i = self.res(r);
                 self.queues[i].front() == Some(&w) && self.held[i].is_none_or(|h| h == w)
@@ -1033,7 +1059,9 @@ impl Manager {
             if pick == Some(ActionStatus::Finished) && drop != Some(ActionStatus::Finished) {
                 self.tasks[t].1 = TaskStatus::Carrying(serial.clone());
             }
-            if drop == Some(ActionStatus::Finished) && self.tasks[t].1 != TaskStatus::Done(serial.clone()) {
+            if drop == Some(ActionStatus::Finished)
+                && self.tasks[t].1 != TaskStatus::Done(serial.clone())
+            {
                 self.tasks[t].1 = TaskStatus::Done(serial.clone());
                 let text = format!("task {} done by {serial}", self.tasks[t].0.id);
                 self.log(text);
@@ -1057,10 +1085,12 @@ impl Manager {
             return;
         }
         let at_goal = reached + 1 == route.nodes.len();
-        let busy = s
-            .action_states
-            .iter()
-            .any(|a| matches!(a.action_status, ActionStatus::Waiting | ActionStatus::Running | ActionStatus::Initializing));
+        let busy = s.action_states.iter().any(|a| {
+            matches!(
+                a.action_status,
+                ActionStatus::Waiting | ActionStatus::Running | ActionStatus::Initializing
+            )
+        });
         if at_goal && !busy && !s.driving {
             self.vehicles[w].route = None;
         }
@@ -1106,7 +1136,10 @@ impl Manager {
         if let Some(t) = route.task {
             self.tasks[t].1 = TaskStatus::Failed(why.clone());
         }
-        let text = format!("{} rejected {}: {why}", self.vehicles[w].serial, route.order_id);
+        let text = format!(
+            "{} rejected {}: {why}",
+            self.vehicles[w].serial, route.order_id
+        );
         self.log(text);
         self.drop_route(w, &route);
     }

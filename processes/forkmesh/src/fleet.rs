@@ -38,7 +38,12 @@ fn messages(out: &std::path::Path) -> Result<()> {
         *kinds.entry(m.kind).or_default() += 1;
     }
     let list: Vec<String> = kinds.iter().map(|(k, n)| format!("{n} {k}")).collect();
-    println!("{} messages in {}: {}", sent.len(), out.display(), list.join(", "));
+    println!(
+        "{} messages in {}: {}",
+        sent.len(),
+        out.display(),
+        list.join(", ")
+    );
     Ok(())
 }
 
@@ -64,7 +69,15 @@ pub fn bench(args: BenchArgs) -> Result<()> {
     }
     println!(
         "{:>8} {:>9} {:>7} {:>7} {:>11} {:>11} {:>11} {:>11} {:>9}",
-        "vehicles", "grid", "done", "orders", "order p50", "order p99", "round p50", "round p99", "sim s"
+        "vehicles",
+        "grid",
+        "done",
+        "orders",
+        "order p50",
+        "order p99",
+        "round p50",
+        "round p99",
+        "sim s"
     );
     for &n in &args.vehicles {
         let side = ((4 * n) as f64).sqrt().ceil().max(8.0) as usize;
@@ -86,7 +99,10 @@ pub fn bench(args: BenchArgs) -> Result<()> {
         let homes: Vec<(String, String)> = (0..n)
             .map(|i| (format!("t{i}"), spurs[order[i]].clone()))
             .collect();
-        let refs: Vec<(&str, &str)> = homes.iter().map(|(a, b)| (a.as_str(), b.as_str())).collect();
+        let refs: Vec<(&str, &str)> = homes
+            .iter()
+            .map(|(a, b)| (a.as_str(), b.as_str()))
+            .collect();
         let mut world = World::new(Arc::clone(&graph), &refs).map_err(anyhow::Error::msg)?;
         let stations: Vec<&String> = order[n..].iter().map(|&i| &spurs[i]).collect();
         let total = n * args.tasks_per_vehicle;
@@ -110,7 +126,12 @@ pub fn bench(args: BenchArgs) -> Result<()> {
                 let a = below(stations.len());
                 let b = (a + 1 + below(stations.len() - 1)) % stations.len();
                 world
-                    .task(&format!("T{added}"), &format!("P{added}"), stations[a], stations[b])
+                    .task(
+                        &format!("T{added}"),
+                        &format!("P{added}"),
+                        stations[a],
+                        stations[b],
+                    )
                     .map_err(anyhow::Error::msg)?;
                 added += 1;
             }
