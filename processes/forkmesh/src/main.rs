@@ -6,6 +6,7 @@
 mod args;
 mod chaos;
 mod drive;
+mod fleet;
 mod iox2;
 mod mission;
 mod operator;
@@ -68,6 +69,12 @@ enum Command {
     /// `iox2` tool, and print the commands that use it.
     #[command(name = "iox2-config")]
     Iox2Config(iox2::Iox2Args),
+    /// The fleet (VDA 5050): `fleet messages --out DIR` writes the messages
+    /// of a scripted run of the manager and vehicle cores.
+    Fleet {
+        #[command(subcommand)]
+        what: fleet::FleetCommand,
+    },
     /// Benchmarks of the whole mesh.
     Bench {
         #[command(subcommand)]
@@ -94,6 +101,9 @@ enum BenchWhat {
     /// Run a mission N times (`up --sim --mission`, each in its own domain)
     /// and report min / median / max of its figures: a table and JSON.
     Mission(mission::bench::BenchArgs),
+    /// The fleet manager's planning time per order with 3, 20 and 100
+    /// simulated vehicles on a grid warehouse (pure logic, no processes).
+    Fleet(fleet::BenchArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -140,6 +150,10 @@ fn main() {
         Some(Command::Bench {
             what: BenchWhat::Mission(args),
         }) => mission::bench::run(args),
+        Some(Command::Bench {
+            what: BenchWhat::Fleet(args),
+        }) => fleet::bench(args),
+        Some(Command::Fleet { what }) => fleet::run(what),
         Some(Command::Record(args)) => record(&args),
         Some(Command::Replay(args)) => replay(&args),
         Some(Command::Chaos(args)) => chaos::run(args),
