@@ -441,4 +441,12 @@ fn up_record_supervises_the_recorder_and_a_restart_writes_the_next_segment() {
         said("sim", "stopping"),
         "no line of the simulator's log as it stopped: {log:?}"
     );
+    // The map (its walls, roadmap and stations) in frame map, the outline
+    // in base_link.
+    let scene = &json["scene"];
+    assert_eq!(scene["/map"]["frame_id"], "map", "{scene}");
+    assert!(scene["/map"]["lines"].as_u64() > Some(5), "{scene}");
+    assert!(scene["/map"]["texts"].as_u64() > Some(2), "{scene}");
+    assert_eq!(scene["/vehicle"]["frame_id"], "base_link", "{scene}");
+    assert_eq!(scene["/vehicle"]["lines"], 3, "body and two tines: {scene}");
 }

@@ -312,6 +312,126 @@ pub fn pallet(p: &Pallet, wall_ns: u64) -> Native {
     }
 }
 
+/// A closed or open polyline in the map plane.
+fn polyline(points: &[[f64; 2]], closed: bool, thickness: f64, c: Value) -> Value {
+    json!({
+        "type": if closed { 1 } else { 0 },
+        "pose": pose2(0.0, 0.0, 0.0),
+        "thickness": thickness,
+        "scale_invariant": false,
+        "points": points.iter().map(|p| json!({ "x": p[0], "y": p[1], "z": 0.0 })).collect::<Vec<_>>(),
+        "color": c,
+        "colors": [],
+        "indices": [],
+    })
+}
+
+fn label(x_m: f64, y_m: f64, text: &str) -> Value {
+    json!({
+        "pose": pose2(x_m, y_m, 0.3),
+        "billboard": true,
+        "font_size": 12.0,
+        "scale_invariant": true,
+        "color": color(0.9, 0.9, 0.9, 1.0),
+        "text": text,
+    })
+}
+
+/// The map as a scene (frame `map`): walls grey and racks brown as line
+/// loops, the roadmap (via points joined by its edges) as thin lines with
+/// the via points' names, the stations as short arrows of their heading
+/// with their names, the map's fixed obstacles as cubes.
+pub fn map_scene(map: &shared::map::Map, wall_ns: u64) -> Native {
+    let mut lines: Vec<Value> = map
+        .walls
+        .iter()
+        .map(|w| polyline(&w.points, true, 0.05, color(0.6, 0.6, 0.6, 1.0)))
+        .chain(
+            map.racks
+                .iter()
+                .map(|r| polyline(&r.points, true, 0.05, color(0.6, 0.4, 0.2, 1.0))),
+        )
+        .collect();
+    let via = |name: &str| {
+        map.via_points
+            .iter()
+            .find(|v| v.name == name)
+            .map(|v| [v.x_m, v.y_m])
+    };
+    for [a, b] in &map.edges {
+        if let (Some(a), Some(b)) = (via(a), via(b)) {
+            lines.push(polyline(&[a, b], false, 0.02, color(0.3, 0.8, 0.3, 0.6)));
+        }
+    }
+    let mut texts: Vec<Value> = map
+        .via_points
+        .iter()
+        .map(|v| label(v.x_m, v.y_m, &v.name))
+        .collect();
+    for s in &map.stations {
+        let tip = [
+            s.x_m + 0.5 * s.theta_rad.cos(),
+            s.y_m + 0.5 * s.theta_rad.sin(),
+        ];
+        lines.push(polyline(
+            &[[s.x_m, s.y_m], tip],
+            false,
+            0.06,
+            color(1.0, 0.9, 0.2, 1.0),
+        ));
+        texts.push(label(s.x_m, s.y_m, &s.name));
+    }
+    let cubes = map
+        .obstacles
+        .iter()
+        .map(|o| {
+            json!({
+                "pose": pose2(o.x_m, o.y_m, 0.0),
+                "size": { "x": 2.0 * o.r_m, "y": 2.0 * o.r_m, "z": 1.0 },
+                "color": color(0.9, 0.2, 0.2, 0.6),
+            })
+        })
+        .collect();
+    Native {
+        topic: "/map",
+        json: json!({ "deletions": [], "entities": [entity(wall_ns, "map", lines, cubes, texts)] }),
+    }
+}
+
+/// The vehicle's outline (frame `base_link`, so it follows `/tf`): the body
+/// from its rear bumper to its front and the fork's two tines ahead.
+pub fn vehicle_scene(g: &shared::config::Geometry, wall_ns: u64) -> Native {
+    // rear_m is the distance back to the rear bumper.
+    let (f, r, w) = (g.front_m, -g.rear_m, g.width_m / 2.0);
+    let body = polyline(
+        &[[r, -w], [f, -w], [f, w], [r, w]],
+        true,
+        0.04,
+        color(0.2, 0.7, 1.0, 1.0),
+    );
+    let tine = |y: f64| {
+        polyline(
+            &[[f, y], [f + g.fork_length_m, y]],
+            false,
+            0.08,
+            color(0.9, 0.9, 0.9, 1.0),
+        )
+    };
+    let mut e = entity(
+        wall_ns,
+        "vehicle",
+        vec![body, tine(-0.3), tine(0.3)],
+        vec![],
+        vec![],
+    );
+    e["frame_id"] = json!(VEHICLE_FRAME);
+    e["frame_locked"] = json!(true);
+    Native {
+        topic: "/vehicle",
+        json: json!({ "deletions": [], "entities": [e] }),
+    }
+}
+
 /// The JSON schema of a Foxglove schema name, as Foxglove publishes them
 /// (the fields forkmesh writes; Foxglove reads by the schema's name).
 pub fn schema(name: &str) -> Value {
@@ -417,6 +537,29 @@ mod tests {
         assert_eq!(data.len(), 160 * 120);
         assert_eq!(data[160 + 2], 200);
         assert_eq!(data.iter().filter(|&&b| b != 0).count(), 1);
+    }
+
+    #[test]
+    fn the_outline_runs_from_the_rear_bumper_to_the_tines_tips() {
+        let cfg = shared::config::VehicleConfig::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml"),
+        )
+        .unwrap();
+        let g = &cfg.geometry;
+        let n = vehicle_scene(g, 5);
+        let e = &n.json["entities"][0];
+        assert_eq!(e["frame_id"], VEHICLE_FRAME);
+        let xs: Vec<f64> = e["lines"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|l| l["points"].as_array().unwrap().iter())
+            .map(|p| p["x"].as_f64().unwrap())
+            .collect();
+        let min = xs.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(min, -g.rear_m);
+        assert_eq!(max, g.front_m + g.fork_length_m);
     }
 
     #[test]

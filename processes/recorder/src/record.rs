@@ -52,6 +52,37 @@ pub struct RecordArgs {
 /// Foxglove channel of the processes' log lines.
 pub const LOG_CHANNEL: &str = "/log";
 
+/// The recording's own Foxglove channels besides the topics' ones: the log
+/// lines, the map's scene and the vehicle's outline (schema names).
+pub const OWN_CHANNELS: [(&str, &str); 3] = [
+    (LOG_CHANNEL, "foxglove.Log"),
+    ("/map", "foxglove.SceneUpdate"),
+    ("/vehicle", "foxglove.SceneUpdate"),
+];
+
+/// The map and the outline are written at the start and again this often,
+/// so that a player that seeks finds them near any moment.
+pub const STATIC_EVERY: Duration = Duration::from_secs(10);
+
+/// The static scene of this vehicle: its map (vehicle.toml's `sim.map`, the
+/// one the mission runner points the mesh at) and its outline. What does not
+/// load is left out with a warning: the recording goes on without it.
+fn static_scene() -> Vec<crate::foxglove::Native> {
+    let cfg = match shared::config::VehicleConfig::load_default() {
+        Ok(c) => c,
+        Err(e) => {
+            tracing::warn!("recorder: no map or outline in the recording: {e}");
+            return Vec::new();
+        }
+    };
+    let mut out = vec![crate::foxglove::vehicle_scene(&cfg.geometry, 0)];
+    match shared::map::Map::load(&cfg.sim.map) {
+        Ok(map) => out.push(crate::foxglove::map_scene(&map, 0)),
+        Err(e) => tracing::warn!("recorder: no map in the recording: {e}"),
+    }
+    out
+}
+
 /// The first of `file`, `<stem>.1.<ext>`, `<stem>.2.<ext>`, ... for which
 /// `exists` is false.
 pub fn next_segment(file: &std::path::Path, exists: impl Fn(&std::path::Path) -> bool) -> PathBuf {
@@ -138,12 +169,11 @@ fn add_channels<W: std::io::Write + std::io::Seek>(
         let id = w.add_schema(name, "jsonschema", &schema)?;
         native.insert(topic, w.add_channel(id, topic, "json", &BTreeMap::new())?);
     }
-    let schema = serde_json::to_vec(&crate::foxglove::schema("foxglove.Log"))?;
-    let id = w.add_schema("foxglove.Log", "jsonschema", &schema)?;
-    native.insert(
-        LOG_CHANNEL,
-        w.add_channel(id, LOG_CHANNEL, "json", &BTreeMap::new())?,
-    );
+    for (topic, name) in OWN_CHANNELS {
+        let schema = serde_json::to_vec(&crate::foxglove::schema(name))?;
+        let id = w.add_schema(name, "jsonschema", &schema)?;
+        native.insert(topic, w.add_channel(id, topic, "json", &BTreeMap::new())?);
+    }
     Ok(Channels { raw, native })
 }
 
@@ -193,6 +223,7 @@ pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
     let (tx, rx) = std::sync::mpsc::channel::<Taken>();
     let writer_entries = entries.clone();
     let output = args.output.clone();
+    let scene = static_scene();
     let tail = args
         .log_dir
         .clone()
@@ -208,6 +239,7 @@ pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
                     entries: &writer_entries,
                     natives,
                     tail,
+                    scene,
                 };
                 write_all(w, sink, rx, &queue, &output)
             })
@@ -328,6 +360,35 @@ struct Sink<'a> {
     natives: Natives,
     /// The processes' log files, when there is a log folder.
     tail: Option<crate::logs::Tail>,
+    /// The map and the outline ([`static_scene`]).
+    scene: Vec<crate::foxglove::Native>,
+}
+
+/// The static scene, stamped now.
+fn write_scene(
+    w: &mut mcap::Writer<BufWriter<File>>,
+    sink: &Sink<'_>,
+    recorded: &mut Recorded,
+) -> mcap::McapResult<()> {
+    let now = wall_ns();
+    for n in &sink.scene {
+        let Some(&channel_id) = sink.channels.native.get(n.topic) else {
+            continue;
+        };
+        let mut json = n.json.clone();
+        for e in json["entities"].as_array_mut().into_iter().flatten() {
+            e["timestamp"] = crate::foxglove::time(now);
+        }
+        let header = MessageHeader {
+            channel_id,
+            sequence: 0,
+            log_time: now,
+            publish_time: now,
+        };
+        w.write_to_known_channel(&header, json.to_string().as_bytes())?;
+        *recorded.messages.entry(n.topic.to_string()).or_default() += 1;
+    }
+    Ok(())
 }
 
 /// The new log lines onto `/log`.
@@ -370,7 +431,14 @@ fn write_all(
     let mut recorded = Recorded::default();
     let mut failed = None;
     let mut flushed = Instant::now();
+    let mut scene_at: Option<Instant> = None;
     loop {
+        if failed.is_none() && scene_at.is_none_or(|t| t.elapsed() >= STATIC_EVERY) {
+            scene_at = Some(Instant::now());
+            if let Err(e) = write_scene(&mut w, &sink, &mut recorded) {
+                failed = Some(e);
+            }
+        }
         // The log lines, then the chunk closed and on disk, every
         // FLUSH_EVERY: a killed recorder loses at most that much (a torn
         // chunk is unreadable).
