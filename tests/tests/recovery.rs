@@ -78,6 +78,7 @@ fn kill_during(
         // only brakes: it never speeds up, and it stands if the process is
         // down long enough. A restart can be quicker than the braking.
         let (mut zero_at, mut speed_at_zero, mut at_rest) = (None, 0.0_f64, None);
+        let mut back_after = Duration::ZERO;
         let mut worst_rise: f64 = 0.0;
         loop {
             assert!(
@@ -95,27 +96,36 @@ fn kill_during(
                 "plc-bridge" => vehicle
                     .latest()
                     .unwrap()
-                    .is_some_and(|v| v.stamp_ns > kill_ns),
+                    .map(|v| v.stamp_ns)
+                    .filter(|&s| s > kill_ns),
                 _ => motor
                     .latest()
                     .unwrap()
-                    .is_some_and(|c| c.stamp_ns > kill_ns),
+                    .map(|c| c.stamp_ns)
+                    .filter(|&s| s > kill_ns),
             };
-            if back {
+            // Times are the samples' own stamps after the kill (the
+            // simulator's, the successor's), not when this test got to read
+            // them: a test starved by the meshes beside it reads late, and
+            // the newest sample it then finds is stamped no earlier than the
+            // moment it judges.
+            let since_kill = |stamp: u64| Duration::from_nanos(stamp.saturating_sub(kill_ns));
+            if let Some(stamp) = back {
+                back_after = since_kill(stamp);
                 break;
             }
             if let Some(tr) = tr {
                 let v = tr.v_mps.abs();
                 match zero_at {
                     None if tr.plc_setpoint_v_mps == 0.0 => {
-                        zero_at = Some(killed.elapsed());
+                        zero_at = Some(since_kill(tr.stamp_ns));
                         speed_at_zero = v;
                     }
                     Some(_) => {
                         worst_rise = worst_rise.max(v - speed_at_zero);
                         speed_at_zero = speed_at_zero.min(v);
                         if v < 0.01 && at_rest.is_none() {
-                            at_rest = Some(killed.elapsed());
+                            at_rest = Some(since_kill(tr.stamp_ns));
                         }
                     }
                     None => {}
@@ -123,7 +133,6 @@ fn kill_during(
             }
             std::thread::sleep(Duration::from_millis(2));
         }
-        let back_after = killed.elapsed();
         println!(
             "{process} killed at {speed:.2} m/s: zero set-point after {zero_at:?}, at rest after {at_rest:?}, back after {back_after:?}"
         );

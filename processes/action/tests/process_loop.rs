@@ -110,7 +110,11 @@ fn a_goal_is_reached_on_the_mesh_and_a_stale_pose_stops_the_vehicle() {
                 .expect("publish pose");
         }
         if let Some(c) = commands.latest().expect("receive") {
-            assert!(c.source_stamp_ns <= c.stamp_ns && c.source_stamp_ns > 0);
+            assert!(c.source_stamp_ns <= c.stamp_ns, "{c:?}");
+            // Computed from no input at all (the process's first step at
+            // start-up, when it ran before the plant's first samples): it
+            // can only be a standstill.
+            assert!(c.source_stamp_ns > 0 || c.v_mps == 0.0, "{c:?}");
             last_cmd_stamp = c.stamp_ns;
             sp = Setpoints {
                 v_mps: c.v_mps,
