@@ -78,7 +78,7 @@ fn kill_during(
         // only brakes: it never speeds up, and it stands if the process is
         // down long enough. A restart can be quicker than the braking.
         let (mut zero_at, mut speed_at_zero, mut at_rest) = (None, 0.0_f64, None);
-        let mut back_after = Duration::ZERO;
+        let back_after;
         let mut worst_rise: f64 = 0.0;
         loop {
             assert!(
