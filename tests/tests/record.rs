@@ -58,11 +58,17 @@ const PUBLISHED: [&str; 11] = [
     topics::SUPERVISOR_STATUS.name,
 ];
 
+/// The tests of this file run one at a time: each runs a whole mesh, and
+/// the rate check (95 % of every topic's samples) is about the recorder,
+/// not about two debug meshes sharing two cores.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// How far the vehicle drives before the recording ends.
 const DRIVEN_M: f64 = 3.0;
 
 #[test]
 fn a_recorded_mission_reads_back_with_every_channel_its_rates_scans_and_poses() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut t = TestMesh::new("record");
     let file = t.dir.join("mission.mcap");
     let mission = t.short_mission();
@@ -343,6 +349,7 @@ const STEER_TOLERANCE_RAD: f64 = 0.1;
 /// holds the mesh's topics and its processes' log lines.
 #[test]
 fn up_record_supervises_the_recorder_and_a_restart_writes_the_next_segment() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let mut t = TestMesh::new("record_up");
     let file = t.dir.join("run.mcap");
     let next = t.dir.join("run.1.mcap");
