@@ -230,15 +230,11 @@ pub fn run(args: ChaosArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&plans)?);
         return Ok(());
     }
-    let stem = args
-        .mission
-        .file_stem()
-        .map_or("mission".into(), |s| s.to_string_lossy().into_owned());
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("target/forkmesh/chaos").join(&stem));
-    std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
+    let out = crate::mission::bench::out_dir(
+        &args.mission,
+        args.out.as_deref(),
+        "target/forkmesh/chaos",
+    )?;
     let mut reports = Vec::new();
     for (k, plan) in (1..=args.runs).zip(plans) {
         eprintln!(
@@ -337,12 +333,7 @@ fn run_one(
         prefix: prefix.clone(),
     };
     let devices = std::env::temp_dir().join(format!("{prefix}devices"));
-    let mut set = shared::config::device_overrides(&devices);
-    if let Ok(user) = std::env::var(shared::config::SET_ENV)
-        && !user.is_empty()
-    {
-        set.insert(0, user);
-    }
+    let mut set = crate::mission::bench::run_overrides(&devices);
     if let Some(faults) = schedule::sim_faults(&plan, SIM_AHEAD_S) {
         set.push(faults);
     }

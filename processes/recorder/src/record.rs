@@ -177,6 +177,31 @@ fn add_channels<W: std::io::Write + std::io::Seek>(
     Ok(Channels { raw, native })
 }
 
+/// Wake at every event the wait set has attached and run `step`, until
+/// `step` fails (its error into `error`), the duration (from its start) has
+/// passed, or a termination is requested: the loop of the recorder and of
+/// the live view.
+pub(crate) fn wake_until_stopped(
+    waitset: &iceoryx2::waitset::WaitSet<ipc::Service>,
+    mesh: &Mesh,
+    duration: Option<(Instant, f64)>,
+    error: &mut Option<anyhow::Error>,
+    step: &mut impl FnMut() -> Result<()>,
+) -> Result<iceoryx2::waitset::WaitSetRunResult, iceoryx2::waitset::WaitSetRunError> {
+    waitset.wait_and_process(|_| {
+        if let Err(e) = step() {
+            *error = Some(e);
+            return CallbackProgression::Stop;
+        }
+        let over = duration.is_some_and(|(start, d)| start.elapsed().as_secs_f64() >= d);
+        if over || !mesh.running() {
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    })
+}
+
 /// Record `domain` into `args.output` until a termination request (or
 /// `args.duration_s`).
 pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
@@ -272,20 +297,13 @@ pub fn record(domain: &Domain, args: &RecordArgs) -> Result<Recorded> {
         }
         Ok(())
     };
-    let run = waitset.wait_and_process(|_| {
-        if let Err(e) = take() {
-            error = Some(e);
-            return CallbackProgression::Stop;
-        }
-        let over = args
-            .duration_s
-            .is_some_and(|d| start.elapsed().as_secs_f64() >= d);
-        if over || !mesh.running() {
-            CallbackProgression::Stop
-        } else {
-            CallbackProgression::Continue
-        }
-    });
+    let run = wake_until_stopped(
+        &waitset,
+        &mesh,
+        args.duration_s.map(|d| (start, d)),
+        &mut error,
+        &mut take,
+    );
     // What arrived since the last wake-up goes in too.
     if error.is_none()
         && let Err(e) = take()
@@ -379,14 +397,7 @@ fn write_scene(
         for e in json["entities"].as_array_mut().into_iter().flatten() {
             e["timestamp"] = crate::foxglove::time(now);
         }
-        let header = MessageHeader {
-            channel_id,
-            sequence: 0,
-            log_time: now,
-            publish_time: now,
-        };
-        w.write_to_known_channel(&header, json.to_string().as_bytes())?;
-        *recorded.messages.entry(n.topic.to_string()).or_default() += 1;
+        write_now(w, channel_id, now, n.topic, &json, recorded)?;
     }
     Ok(())
 }
@@ -404,18 +415,28 @@ fn write_logs(
     for line in tail.poll() {
         let now = wall_ns();
         let n = crate::foxglove::log(now, line.level, &line.process, line.text);
-        let header = MessageHeader {
-            channel_id,
-            sequence: 0,
-            log_time: now,
-            publish_time: now,
-        };
-        w.write_to_known_channel(&header, n.json.to_string().as_bytes())?;
-        *recorded
-            .messages
-            .entry(LOG_CHANNEL.to_string())
-            .or_default() += 1;
+        write_now(w, channel_id, now, LOG_CHANNEL, &n.json, recorded)?;
     }
+    Ok(())
+}
+
+/// One message of the recording's own channels, logged and published now.
+fn write_now(
+    w: &mut mcap::Writer<BufWriter<File>>,
+    channel_id: u16,
+    now: u64,
+    topic: &str,
+    json: &serde_json::Value,
+    recorded: &mut Recorded,
+) -> mcap::McapResult<()> {
+    let header = MessageHeader {
+        channel_id,
+        sequence: 0,
+        log_time: now,
+        publish_time: now,
+    };
+    w.write_to_known_channel(&header, json.to_string().as_bytes())?;
+    *recorded.messages.entry(topic.to_string()).or_default() += 1;
     Ok(())
 }
 

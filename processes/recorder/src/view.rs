@@ -321,20 +321,13 @@ pub fn view(domain: &Domain, args: &ViewArgs) -> Result<Served> {
         }
         Ok(())
     };
-    let run = waitset.wait_and_process(|_| {
-        if let Err(e) = step() {
-            error = Some(e);
-            return CallbackProgression::Stop;
-        }
-        let over = args
-            .duration_s
-            .is_some_and(|d| start.elapsed().as_secs_f64() >= d);
-        if over || !mesh.running() {
-            CallbackProgression::Stop
-        } else {
-            CallbackProgression::Continue
-        }
-    });
+    let run = crate::record::wake_until_stopped(
+        &waitset,
+        &mesh,
+        args.duration_s.map(|d| (start, d)),
+        &mut error,
+        &mut step,
+    );
     if let Ok(r) = run
         && terminates(r)
     {

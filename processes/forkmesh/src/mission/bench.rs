@@ -204,22 +204,36 @@ pub fn table(b: &Bench) -> String {
     out
 }
 
+/// The output folder of a campaign of runs of `mission` (`out`, else
+/// `<root>/<mission file's stem>`), made.
+pub fn out_dir(mission: &Path, out: Option<&Path>, root: &str) -> Result<PathBuf> {
+    let stem = mission
+        .file_stem()
+        .map_or("mission".into(), |s| s.to_string_lossy().into_owned());
+    let out = out.map_or_else(|| PathBuf::from(root).join(&stem), Path::to_path_buf);
+    std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
+    Ok(out)
+}
+
+/// The `FORKMESH_SET` entries of one run of a campaign: the operator's own
+/// first, then the run's device links in `devices`.
+pub fn run_overrides(devices: &Path) -> Vec<String> {
+    let mut set = shared::config::device_overrides(devices);
+    if let Ok(user) = std::env::var(shared::config::SET_ENV)
+        && !user.is_empty()
+    {
+        set.insert(0, user);
+    }
+    set
+}
+
 /// Run the bench: the runs, then the table on stdout and the JSON beside
 /// the runs' summaries. Fails unless every run completed.
 pub fn run(args: BenchArgs) -> Result<()> {
     shared::logging::init("bench");
     let mission = shared::config::Mission::load(&args.mission)?;
-    let stem = args
-        .mission
-        .file_stem()
-        .map_or("mission".into(), |s| s.to_string_lossy().into_owned());
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("target/forkmesh/bench").join(&stem));
-    std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
+    let out = out_dir(&args.mission, args.out.as_deref(), "target/forkmesh/bench")?;
     let exe = std::env::current_exe().context("the forkmesh binary")?;
-    let set = std::env::var(shared::config::SET_ENV).unwrap_or_default();
     let sensors = match args.sensors {
         SensorProfile::Paper => "paper",
         SensorProfile::Fast => "fast",
@@ -231,10 +245,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let _ = std::fs::remove_file(&file);
         let prefix = format!("fm_b{}r{k}_", std::process::id());
         let devices = std::env::temp_dir().join(format!("{prefix}devices"));
-        let mut overrides = shared::config::device_overrides(&devices);
-        if !set.is_empty() {
-            overrides.insert(0, set.clone());
-        }
+        let overrides = run_overrides(&devices);
         eprintln!("bench `{}`: run {k}/{}", mission.name, args.runs);
         let status = Command::new(&exe)
             .args(["up", "--sim", "--mission"])
