@@ -12,6 +12,7 @@ use crate::ipc::Domain;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
 
 /// The folder of a domain's checkpoints.
 pub fn dir(state_dir: &Path, domain: &Domain) -> PathBuf {
@@ -120,6 +121,89 @@ impl Checkpoint {
     }
 }
 
+/// A checkpoint written off the caller's thread, the newest value winning:
+/// a control loop hands a value over and goes on, and a value handed over
+/// while the last is still being written replaces the one waiting (it is
+/// never dropped for an older one), so the file ends with the newest value
+/// offered. The writer thread leaves real-time scheduling (file writes are
+/// not the control loop's work) and ends when this is dropped, after writing
+/// what was still waiting.
+pub struct Background<T> {
+    slot: Option<Arc<Slot<T>>>,
+}
+
+struct Slot<T> {
+    /// The value waiting to be written, and whether the owner is gone.
+    waiting: Mutex<(Option<T>, bool)>,
+    wake: Condvar,
+}
+
+impl<T: Serialize + Send + 'static> Background<T> {
+    /// Start the writer of `checkpoint`; `what` names it in the log and the
+    /// thread's name. Without a thread (refused by the system) nothing is
+    /// kept, and the log says so.
+    pub fn start(mut checkpoint: Checkpoint, what: &'static str) -> Self {
+        let slot = Arc::new(Slot {
+            waiting: Mutex::new((None, false)),
+            wake: Condvar::new(),
+        });
+        let theirs = Arc::clone(&slot);
+        let spawned = std::thread::Builder::new()
+            .name(format!("{what}-saver"))
+            .spawn(move || {
+                crate::rt::leave_realtime();
+                loop {
+                    let next = {
+                        let mut g = theirs
+                            .waiting
+                            .lock()
+                            .unwrap_or_else(PoisonError::into_inner);
+                        while g.0.is_none() && !g.1 {
+                            g = theirs.wake.wait(g).unwrap_or_else(PoisonError::into_inner);
+                        }
+                        match g.0.take() {
+                            Some(v) => v,
+                            None => return,
+                        }
+                    };
+                    if let Err(e) = checkpoint.save(&next) {
+                        tracing::warn!("{what} checkpoint {}: {e}", checkpoint.path().display());
+                    }
+                }
+            });
+        match spawned {
+            Ok(_) => Self { slot: Some(slot) },
+            Err(e) => {
+                tracing::warn!("{what} checkpoint: no writer thread ({e}); not kept");
+                Self { slot: None }
+            }
+        }
+    }
+
+    /// Hand `value` to the writer, replacing one still waiting.
+    pub fn offer(&self, value: T) {
+        if let Some(slot) = &self.slot {
+            slot.waiting
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .0 = Some(value);
+            slot.wake.notify_one();
+        }
+    }
+}
+
+impl<T> Drop for Background<T> {
+    fn drop(&mut self) {
+        if let Some(slot) = &self.slot {
+            slot.waiting
+                .lock()
+                .unwrap_or_else(PoisonError::into_inner)
+                .1 = true;
+            slot.wake.notify_one();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -138,6 +222,40 @@ mod tests {
                 Err(format!("step {} of 100", self.step))
             }
         }
+    }
+
+    #[test]
+    fn the_background_writer_ends_with_the_newest_value() {
+        let root = std::env::temp_dir().join(format!("fm_ckpt_bg_{}", std::process::id()));
+        let domain = Domain {
+            prefix: "fm_t2_".into(),
+        };
+        let writer = Background::start(Checkpoint::new(&root, &domain, "bg"), "test");
+        for step in 0..50u32 {
+            writer.offer(S {
+                step,
+                name: "x".repeat(step as usize),
+            });
+        }
+        // Dropping it writes what was still waiting, then the thread ends.
+        drop(writer);
+        let path = Checkpoint::new(&root, &domain, "bg").path().to_path_buf();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+        let last = loop {
+            let got = Checkpoint::new(&root, &domain, "bg").load::<S>();
+            if got.as_ref().is_some_and(|s| s.step == 49) || std::time::Instant::now() > deadline {
+                break got;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        };
+        assert_eq!(
+            last.map(|s| s.step),
+            Some(49),
+            "{} does not hold the newest value",
+            path.display()
+        );
+        clear(&root, &domain);
+        let _ = std::fs::remove_dir_all(&root);
     }
 
     #[test]

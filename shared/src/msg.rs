@@ -1,7 +1,9 @@
 //! Payloads that travel through shared memory. Plain `#[repr(C)]` structs with
 //! no pointers and an explicit type name each (a default name is Rust's type
 //! path, and two names for one layout give `IncompatibleTypes`). Units are in the
-//! field names. They are never serialized on the data plane.
+//! field names. They are never serialized on the data plane; the ones a
+//! restarted process carries over in its checkpoint (pose, scan, vehicle,
+//! action command) also derive serde for that.
 
 use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
 
@@ -9,7 +11,9 @@ use iceoryx2::prelude::{PlacementDefault, ZeroCopySend};
 pub const SCAN_STEPS: usize = 682;
 
 /// resource/pose: a NAV200 position fix.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[type_name("forkmesh::Pose")]
 #[repr(C)]
 pub struct Pose {
@@ -38,7 +42,7 @@ pub mod scan_flags {
 }
 
 /// resource/scan: one URG-04LX revolution.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("forkmesh::Scan")]
 #[repr(C)]
 pub struct Scan {
@@ -52,6 +56,7 @@ pub struct Scan {
     pub angle_min_rad: f32,
     pub angle_step_rad: f32,
     /// Range per step; values below 20 are URG error codes, not distances.
+    #[serde(with = "serde_big_array::BigArray")]
     pub ranges_mm: [u16; SCAN_STEPS],
     /// Last SCIP status code as two ASCII digits packed (b'0' << 8 | b'0' = "00").
     pub status: u16,
@@ -110,7 +115,9 @@ pub mod plc_status {
 }
 
 /// resource/vehicle: what the PLC measured, read by the bridge.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[type_name("forkmesh::VehicleState")]
 #[repr(C)]
 pub struct VehicleState {
@@ -585,7 +592,7 @@ impl ProtectiveStop {
 }
 
 /// sequencer/action_command: what the action process is to do now.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("forkmesh::ActionCommand")]
 #[repr(C)]
 pub struct ActionCommand {

@@ -4,6 +4,7 @@
 //! resource/pose, resource/scan, resource/vehicle; writes
 //! reflexive/motor_command), and `forkmesh simulate` ([`offline`]).
 
+pub mod carry;
 pub mod control;
 #[cfg(any(test, feature = "fuzzing"))]
 pub mod fuzz;

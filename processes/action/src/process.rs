@@ -21,7 +21,12 @@
 //! [`run`] takes its commands from sequencer/action_command (a new seq
 //! replaces the running action at once) and reports on action/status;
 //! [`run_with`] runs one fixed command.
+//!
+//! Restarts: the newest sample of every input is written to the checkpoint
+//! as it is taken, and a successor starts from them ([`crate::carry`]), so
+//! that it commands in its first step, before the topics deliver.
 
+use crate::carry::Carry;
 use crate::control::{
     CollisionAvoidance, Command, ConfigurationControl, ControlParams, Direction, Obstacle,
     ObstacleMemory, Path, PathTracker, Pose2, PoseEstimator,
@@ -30,6 +35,7 @@ use crate::protective::field::Mute;
 use crate::protective::{Protection, StepInputs};
 use anyhow::Context;
 use iceoryx2::prelude::*;
+use shared::checkpoint::{Background, Checkpoint};
 use shared::config::VehicleConfig;
 use shared::ipc::{Domain, Mesh};
 use shared::msg::{
@@ -709,8 +715,24 @@ fn run_loop(
     if let Some(goal) = fixed {
         core.command(goal)?;
     }
-    let seen_saver = SeenSaver::start(&mut core, cfg, domain);
+    let seen_saver = seen_saver(&mut core, cfg, domain);
     let mut seen_saved = shared::clock::now_ns();
+    // The predecessor's newest inputs, for the first step (crate::carry),
+    // and this process's own, written for a successor.
+    let mut carried = Checkpoint::new(&cfg.mission.state_dir, domain, Carry::NAME);
+    let mut pending = carried.load::<Carry>().unwrap_or_default();
+    if fixed.is_some() {
+        // A fixed goal is the command; a carried one is not.
+        pending.command = None;
+    }
+    if pending != Carry::default() {
+        tracing::info!(
+            "carried over: {}",
+            pending.describe(shared::clock::now_ns())
+        );
+    }
+    let carry_saver = Background::start(carried, "action carry");
+    let mut carry = Carry::default();
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
@@ -734,9 +756,12 @@ fn run_loop(
     // One step: the newest command and samples in, a motor command and the
     // status out.
     let mut step = |pose_event: bool| -> anyhow::Result<()> {
+        let mut took = false;
         if fixed.is_none()
-            && let Some(c) = command_sub.latest()?
+            && let Some(c) = command_sub.latest()?.or(pending.command.take())
         {
+            carry.command = Some(c);
+            took = true;
             let now = shared::clock::now_ns();
             if c.seq == running.seq && c.seq != 0 {
                 // A refresh: the same command, a later deadline.
@@ -776,17 +801,38 @@ fn run_loop(
         }
         // Order: odometry, then the fix, then the scan (placed with the
         // freshest pose).
-        if let Some(v) = vehicle_sub.latest()? {
+        if let Some(v) = vehicle_sub.latest()?.or(pending.vehicle.take()) {
             core.on_vehicle(v);
+            carry.vehicle = Some(v);
+            took = true;
         }
-        if let Some(p) = pose_sub.latest()? {
+        if let Some(p) = pose_sub.latest()?.or(pending.pose.take()) {
             core.on_pose(p);
             if pose_event {
                 core.triggered_by(source_kind::POSE, shared::clock::now_ns());
             }
+            carry.pose = Some(p);
+            took = true;
         }
-        if let Some(s) = scan_sub.latest()? {
-            core.on_scan(&s);
+        match scan_sub.latest()? {
+            Some(s) => {
+                core.on_scan(&s);
+                carry.scan = Some(Box::new(s));
+                took = true;
+            }
+            None => {
+                if let Some(s) = pending.scan.take() {
+                    core.on_scan(&s);
+                    carry.scan = Some(s);
+                    took = true;
+                }
+            }
+        }
+        // The predecessor's samples are for the first step only: later
+        // ones from the topics are newer.
+        pending = Carry::default();
+        if took {
+            carry_saver.offer(carry.clone());
         }
         for s in [
             pose_sub.listener(),
@@ -830,7 +876,7 @@ fn run_loop(
         }
         if now.saturating_sub(seen_saved) >= SEEN_SAVE_NS {
             seen_saved = now;
-            seen_saver.offer(|| core.seen_snapshot(now));
+            seen_saver.offer(core.seen_snapshot(now));
         }
         status_seq += 1;
         status.publish(ActionStatus {
@@ -854,11 +900,12 @@ fn run_loop(
         })?;
         Ok(())
     };
-    // The first step at once, on what the topics hold (their newest samples,
-    // the command a predecessor was running): a restarted process commands
-    // again within its start-up, not a period or a pose later, so the
-    // bridge's command deadline does not run out. The inputs' deadlines
-    // judge those samples as any other.
+    // The first step at once, on what the topics hold and what the
+    // predecessor carried over (its newest samples, the command it was
+    // running: crate::carry): a restarted process commands again within its
+    // start-up, not a period or a pose later, so the bridge's command
+    // deadline does not run out. The inputs' deadlines judge those samples
+    // as any other.
     if mesh.running() && !stop.load(Ordering::Relaxed) {
         step(false)?;
     }
@@ -905,49 +952,20 @@ fn run_loop(
 /// How often the seen map is written for a successor.
 const SEEN_SAVE_NS: u64 = 2_000_000_000;
 
-/// Writes the seen map to the action's checkpoint off the control loop: a
-/// restarted action process loads it and still knows the way behind.
+/// Loads a predecessor's seen map into `core` and starts the writer of this
+/// process's: a restarted action process still knows the way behind.
 /// Checkpoints are removed when a mesh starts, so a new mesh starts blind.
-struct SeenSaver {
-    tx: Option<std::sync::mpsc::SyncSender<crate::protective::seen::SeenSnapshot>>,
-}
-
-impl SeenSaver {
-    /// Loads a predecessor's map into `core` and starts the writer.
-    fn start(core: &mut ActionCore, cfg: &VehicleConfig, domain: &Domain) -> Self {
-        let mut checkpoint =
-            shared::checkpoint::Checkpoint::new(&cfg.mission.state_dir, domain, "action-seen");
-        if let Some(snap) = checkpoint.load::<crate::protective::seen::SeenSnapshot>() {
-            let taken = core.restore_seen(&snap, shared::clock::now_ns());
-            tracing::info!("seen map: {taken} cells from the predecessor's checkpoint");
-        }
-        let (tx, rx) = std::sync::mpsc::sync_channel::<crate::protective::seen::SeenSnapshot>(1);
-        let spawned = std::thread::Builder::new()
-            .name("seen-saver".into())
-            .spawn(move || {
-                // File writes: not at the control loop's priority.
-                shared::rt::leave_realtime();
-                for snap in rx {
-                    if let Err(e) = checkpoint.save(&snap) {
-                        tracing::warn!("seen map checkpoint {}: {e}", checkpoint.path().display());
-                    }
-                }
-            });
-        match spawned {
-            Ok(_) => Self { tx: Some(tx) },
-            Err(e) => {
-                tracing::warn!("seen map checkpoint: no writer thread ({e}); not kept");
-                Self { tx: None }
-            }
-        }
+fn seen_saver(
+    core: &mut ActionCore,
+    cfg: &VehicleConfig,
+    domain: &Domain,
+) -> Background<crate::protective::seen::SeenSnapshot> {
+    let mut checkpoint = Checkpoint::new(&cfg.mission.state_dir, domain, "action-seen");
+    if let Some(snap) = checkpoint.load::<crate::protective::seen::SeenSnapshot>() {
+        let taken = core.restore_seen(&snap, shared::clock::now_ns());
+        tracing::info!("seen map: {taken} cells from the predecessor's checkpoint");
     }
-
-    /// Hands a snapshot to the writer unless it is still writing the last.
-    fn offer(&self, snapshot: impl FnOnce() -> crate::protective::seen::SeenSnapshot) {
-        if let Some(tx) = &self.tx {
-            let _ = tx.try_send(snapshot());
-        }
-    }
+    Background::start(checkpoint, "seen map")
 }
 
 #[cfg(test)]
