@@ -420,23 +420,35 @@ impl Mesh {
         })
     }
 
+    /// A subscriber with its listener, for a loop that waits on the topic.
     pub fn subscriber<T: Debug + ZeroCopySend + Validate + 'static>(
         &self,
         topic: Topic<T>,
     ) -> Result<Sub<T>, IpcError> {
-        let subscriber = pubsub_named::<Unchecked<T>>(&self.node, topic.name, topic.buffer)?
-            .subscriber_builder()
-            .buffer_size(topic.buffer)
-            .create()
-            .map_err(iox(format!("subscriber {}", topic.name)))?;
+        let poll = self.poller(topic)?;
         let listener = self
             .event(topic.name)?
             .listener_builder()
             .create()
             .map_err(iox(format!("listener {}", topic.name)))?;
-        Ok(Sub {
+        Ok(Sub { poll, listener })
+    }
+
+    /// A subscriber without a listener, for a loop that only polls on its
+    /// own period (the sequencer, the deliberative layer). It opens one
+    /// service instead of two, which shortens a restart, and the topic's
+    /// publishers have one listener less to wake on every sample.
+    pub fn poller<T: Debug + ZeroCopySend + Validate + 'static>(
+        &self,
+        topic: Topic<T>,
+    ) -> Result<Poll<T>, IpcError> {
+        let subscriber = pubsub_named::<Unchecked<T>>(&self.node, topic.name, topic.buffer)?
+            .subscriber_builder()
+            .buffer_size(topic.buffer)
+            .create()
+            .map_err(iox(format!("subscriber {}", topic.name)))?;
+        Ok(Poll {
             subscriber,
-            listener,
             name: topic.name,
             node: self.name.clone(),
             refused: Cell::new(0),
@@ -627,10 +639,25 @@ impl<T: Debug + ZeroCopySend + 'static> RawPub<T> {
 }
 
 /// A subscriber with its listener (attach the listener to a WaitSet). Hands
-/// out checked samples only (see the module's doc).
+/// out checked samples only (see the module's doc); what it reads is
+/// [`Poll`]'s.
 pub struct Sub<T: Debug + ZeroCopySend + 'static> {
-    subscriber: Subscriber<ipc::Service, Unchecked<T>, ()>,
+    poll: Poll<T>,
     listener: Listener<ipc::Service>,
+}
+
+impl<T: Debug + ZeroCopySend + 'static> std::ops::Deref for Sub<T> {
+    type Target = Poll<T>;
+
+    fn deref(&self) -> &Poll<T> {
+        &self.poll
+    }
+}
+
+/// A subscriber that hands out checked samples only (see the module's doc),
+/// without a listener.
+pub struct Poll<T: Debug + ZeroCopySend + 'static> {
+    subscriber: Subscriber<ipc::Service, Unchecked<T>, ()>,
     pub name: &'static str,
     /// The node (process) the port belongs to, for the log.
     node: String,
@@ -641,7 +668,7 @@ pub struct Sub<T: Debug + ZeroCopySend + 'static> {
 
 type UncheckedSample<T> = iceoryx2::sample::Sample<ipc::Service, Unchecked<T>, ()>;
 
-impl<T: Debug + ZeroCopySend + Validate + 'static> Sub<T> {
+impl<T: Debug + ZeroCopySend + Validate + 'static> Poll<T> {
     fn receive(&self) -> Result<Option<UncheckedSample<T>>, IpcError> {
         self.subscriber
             .receive()
@@ -689,7 +716,7 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Sub<T> {
     /// a frame). The check looks in place too: a sender that rewrote a sample
     /// after sending it (iceoryx2's API does not let it) could change a bool
     /// between the check and `f`, so use it for payloads without bools;
-    /// [`Sub::latest`] copies first.
+    /// [`Poll::latest`] copies first.
     pub fn with_latest<R>(&self, f: impl FnOnce(&T) -> R) -> Result<Option<R>, IpcError> {
         let mut last = None;
         while let Some(s) = self.receive()? {
@@ -730,7 +757,9 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Sub<T> {
         }
         Ok(out)
     }
+}
 
+impl<T: Debug + ZeroCopySend + Validate + 'static> Sub<T> {
     /// Consume pending wake-ups (call from the WaitSet callback, or it spins).
     pub fn drain_events(&self) {
         let _ = self.listener.try_wait(|_| {});

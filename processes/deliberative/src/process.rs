@@ -556,10 +556,10 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     }
     let mesh = Mesh::open("deliberative", domain)?;
     let plans = mesh.publisher(topics::PLAN)?;
-    let requests = mesh.subscriber(topics::TASK_REQUEST)?;
-    let sequencer = mesh.subscriber(topics::SEQUENCER_STATE)?;
-    let poses = mesh.subscriber(topics::POSE)?;
-    let vehicle = mesh.subscriber(topics::VEHICLE)?;
+    let requests = mesh.poller(topics::TASK_REQUEST)?;
+    let sequencer = mesh.poller(topics::SEQUENCER_STATE)?;
+    let poses = mesh.poller(topics::POSE)?;
+    let vehicle = mesh.poller(topics::VEHICLE)?;
     // A request older than this process was answered by the one before it.
     if let Some(r) = requests.latest()? {
         core.seen_request = core.seen_request.max(r.seq);

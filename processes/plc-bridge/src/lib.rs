@@ -14,7 +14,7 @@ use arming::Arming;
 use guard::Guard;
 use shared::clock::now_ns;
 use shared::config::VehicleConfig;
-use shared::ipc::{Domain, Mesh, Pub, Sub};
+use shared::ipc::{Domain, Mesh, Poll, Pub, Sub};
 use shared::msg::{MotorCommand, SupervisorStatus, VehicleState};
 use shared::protocol::plc::{self, FrameCollector, Holding, Inputs, control, status};
 use shared::serial::{Line, PortSpec};
@@ -28,7 +28,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let mesh = Mesh::open("plc-bridge", domain)?;
     let commands = mesh.subscriber(topics::MOTOR_COMMAND)?;
     let vehicle = mesh.publisher(topics::VEHICLE)?;
-    let supervisor = mesh.subscriber(topics::SUPERVISOR_STATUS)?;
+    let supervisor = mesh.poller(topics::SUPERVISOR_STATUS)?;
     let spec = PortSpec::from_config(&cfg.serial.plc);
     let mut bridge = Bridge::new(cfg);
     while mesh.running() {
@@ -95,7 +95,7 @@ impl Bridge {
         line: &mut Line,
         commands: &Sub<MotorCommand>,
         vehicle: &Pub<VehicleState>,
-        supervisor: &Sub<SupervisorStatus>,
+        supervisor: &Poll<SupervisorStatus>,
     ) -> Result<()> {
         let period = Duration::from_secs_f64(1.0 / self.cfg.bridge.rate_hz);
         let mut collector = FrameCollector::for_responses();
@@ -183,7 +183,7 @@ impl Bridge {
 
     /// This cycle's set-points: the guard's decision, held to zero by the
     /// arming rules or a safe stop; and whether to write at all.
-    fn decide(&mut self, supervisor: &Sub<SupervisorStatus>) -> Result<(guard::Decision, bool)> {
+    fn decide(&mut self, supervisor: &Poll<SupervisorStatus>) -> Result<(guard::Decision, bool)> {
         if let Some(s) = supervisor.latest()? {
             if s.safe_stop && !self.safe_stop {
                 tracing::error!("safe stop: {}; holding zero motion", s.reason());

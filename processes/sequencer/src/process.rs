@@ -75,13 +75,13 @@ impl Deadlines {
 
 pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let mesh = Mesh::open("sequencer", domain)?;
-    let plans = mesh.subscriber(topics::PLAN)?;
-    let status = mesh.subscriber(topics::ACTION_STATUS)?;
-    let vehicle = mesh.subscriber(topics::VEHICLE)?;
-    let poses = mesh.subscriber(topics::POSE)?;
-    let pallets = mesh.subscriber(topics::PALLET)?;
-    let operator = mesh.subscriber(topics::OPERATOR)?;
-    let supervisor = mesh.subscriber(topics::SUPERVISOR_STATUS)?;
+    let plans = mesh.poller(topics::PLAN)?;
+    let status = mesh.poller(topics::ACTION_STATUS)?;
+    let vehicle = mesh.poller(topics::VEHICLE)?;
+    let poses = mesh.poller(topics::POSE)?;
+    let pallets = mesh.poller(topics::PALLET)?;
+    let operator = mesh.poller(topics::OPERATOR)?;
+    let supervisor = mesh.poller(topics::SUPERVISOR_STATUS)?;
     let commands = mesh.publisher(topics::ACTION_COMMAND)?;
     let states = mesh.publisher(topics::SEQUENCER_STATE)?;
     let mut core = Sequencer::new(
