@@ -130,15 +130,18 @@ impl Line {
         }
     }
 
+    /// Hand `bytes` to the kernel's serial driver. No drain (tcdrain)
+    /// after it: every request here is followed by a wait for its answer,
+    /// which cannot come before the bytes left, so a drain would only block
+    /// the caller for the wire time (on a pseudo-terminal: until the
+    /// simulator's device thread has read them) and delay the time it
+    /// stamps as written.
     pub fn write_all(&mut self, bytes: &[u8]) -> Result<(), LineError> {
         let _ = self.port.set_timeout(Duration::from_millis(200));
-        self.port
-            .write_all(bytes)
-            .and_then(|_| self.port.flush())
-            .map_err(|source| LineError::Io {
-                path: self.spec.path.clone(),
-                source,
-            })
+        self.port.write_all(bytes).map_err(|source| LineError::Io {
+            path: self.spec.path.clone(),
+            source,
+        })
     }
 
     /// Discard unread input (before a new request, after garbage).
