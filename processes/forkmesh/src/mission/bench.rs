@@ -4,6 +4,13 @@
 //! figures of the runs side by side: min / median / max of the mission time,
 //! its ratios to both bounds, the pallet errors, the clearances. The runs'
 //! summaries stay in the output folder beside the bench's JSON.
+//!
+//! `--burners N` starts N CPU-bound busy loops (at normal priority) beside
+//! every run, as other work on a vehicle PC would: with the time-critical
+//! processes under SCHED_FIFO (mesh.toml) the mission should not notice. The
+//! bench watches resource/vehicle in each run's domain to show whether it
+//! does: the bridge's cycle (the interval between its input reads,
+//! p50 / p99 / max) and the PLC watchdog trips the bridge reports.
 
 use crate::up::SensorProfile;
 use anyhow::{Context, Result, bail};
@@ -29,6 +36,50 @@ pub struct BenchArgs {
     /// target/forkmesh/bench/<mission file's stem>).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// CPU-bound busy loops to run beside each run (normal priority).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=16))]
+    pub burners: u32,
+}
+
+/// What the bench saw of the bridge during the runs.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct BridgeCycles {
+    /// Intervals between consecutive input reads (resource/vehicle stamps), ms.
+    pub p50_ms: Option<f64>,
+    pub p99_ms: Option<f64>,
+    pub max_ms: Option<f64>,
+    pub cycles: usize,
+    /// Rising edges of the PLC's watchdog-tripped bit.
+    pub watchdog_trips: u32,
+}
+
+impl BridgeCycles {
+    /// From each run's read stamps (ns, in order) and the tripped bit of
+    /// each read; intervals are taken within a run only.
+    pub fn of(runs: &[Vec<(u64, bool)>]) -> Self {
+        let mut gaps: Vec<f64> = runs
+            .iter()
+            .flat_map(|r| r.windows(2))
+            .filter(|w| w[1].0 > w[0].0)
+            .map(|w| (w[1].0 - w[0].0) as f64 * 1e-6)
+            .collect();
+        gaps.sort_by(f64::total_cmp);
+        let at = |q: f64| {
+            (!gaps.is_empty()).then(|| gaps[((gaps.len() - 1) as f64 * q).round() as usize])
+        };
+        let trips = runs
+            .iter()
+            .flat_map(|r| r.windows(2))
+            .filter(|w| w[1].1 && !w[0].1)
+            .count();
+        Self {
+            p50_ms: at(0.5),
+            p99_ms: at(0.99),
+            max_ms: gaps.last().copied(),
+            cycles: gaps.len(),
+            watchdog_trips: u32::try_from(trips).unwrap_or(u32::MAX),
+        }
+    }
 }
 
 /// min / median / max of the runs that have the figure.
@@ -85,6 +136,10 @@ pub struct Bench {
     pub min_clearance_m: Option<Spread>,
     pub min_clearance_travelling_m: Option<Spread>,
     pub min_clearance_docking_m: Option<Spread>,
+    /// Busy loops run beside each run.
+    pub burners: u32,
+    /// The bridge's cycles over all runs.
+    pub bridge: BridgeCycles,
     /// Each run's summary file.
     pub summaries: Vec<PathBuf>,
 }
@@ -156,6 +211,8 @@ pub fn aggregate(mission: &str, runs: &[RunFigures], files: Vec<PathBuf>) -> Ben
         min_clearance_m: over(|s| s.min_clearance_m),
         min_clearance_travelling_m: over(|s| s.min_clearance_travelling_m),
         min_clearance_docking_m: over(|s| s.min_clearance_docking_m),
+        burners: 0,
+        bridge: BridgeCycles::default(),
         summaries: files,
     }
 }
@@ -201,6 +258,16 @@ pub fn table(b: &Bench) -> String {
             cell(s.map(|s| s.max))
         ));
     }
+    let ms = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2} ms"));
+    out.push_str(&format!(
+        "  bridge cycle ({} busy loops beside): p50 {}, p99 {}, max {} over {} cycles; {} PLC watchdog trips\n",
+        b.burners,
+        ms(b.bridge.p50_ms),
+        ms(b.bridge.p99_ms),
+        ms(b.bridge.max_ms),
+        b.bridge.cycles,
+        b.bridge.watchdog_trips
+    ));
     out
 }
 
@@ -239,7 +306,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         SensorProfile::Fast => "fast",
         SensorProfile::Config => "config",
     };
-    let (mut runs, mut files) = (Vec::new(), Vec::new());
+    let (mut runs, mut files, mut reads) = (Vec::new(), Vec::new(), Vec::new());
     for k in 1..=args.runs {
         let file = out.join(format!("run-{k}.json"));
         let _ = std::fs::remove_file(&file);
@@ -247,7 +314,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let devices = std::env::temp_dir().join(format!("{prefix}devices"));
         let overrides = run_overrides(&devices);
         eprintln!("bench `{}`: run {k}/{}", mission.name, args.runs);
-        let status = Command::new(&exe)
+        let peer = latency::peer::Peer::current_exe()?;
+        let _burners = (0..args.burners)
+            .map(|_| peer.spawn("burn", &[]))
+            .collect::<Result<Vec<_>>>()?;
+        let mut up = Command::new(&exe)
             .args(["up", "--sim", "--mission"])
             .arg(&args.mission)
             .arg("--summary")
@@ -262,15 +333,22 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 shared::logging::LOG_DIR_ENV,
                 out.join(format!("run-{k}-logs")),
             )
-            .status()
+            .spawn()
             .context("start `forkmesh up`")?;
+        let domain = shared::ipc::Domain {
+            prefix: prefix.clone(),
+        };
+        let (status, run_reads) = watch_bridge(&mut up, &domain)?;
+        reads.push(run_reads);
         let _ = std::fs::remove_dir_all(&devices);
         let summary = read_summary(&file)
             .with_context(|| format!("run {k} (exit {status}) left no summary"))?;
         runs.push(summary);
         files.push(file);
     }
-    let bench = aggregate(&mission.name, &runs, files);
+    let mut bench = aggregate(&mission.name, &runs, files);
+    bench.burners = args.burners;
+    bench.bridge = BridgeCycles::of(&reads);
     let json = out.join("bench.json");
     std::fs::write(&json, serde_json::to_string_pretty(&bench)?)
         .with_context(|| format!("write {}", json.display()))?;
@@ -286,6 +364,28 @@ pub fn run(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
+/// Wait for `up` to end, meanwhile taking every resource/vehicle sample of
+/// its domain (the bridge publishes one per input read, 50 Hz; a 2 ms poll
+/// sees each): their stamps and tripped bits, in order.
+fn watch_bridge(
+    up: &mut std::process::Child,
+    domain: &shared::ipc::Domain,
+) -> Result<(std::process::ExitStatus, Vec<(u64, bool)>)> {
+    let observer = shared::ipc::Mesh::open("bench", domain)?;
+    let vehicle = observer.poller(shared::topics::VEHICLE)?;
+    let mut reads = Vec::new();
+    let status = loop {
+        if let Some(status) = up.try_wait().context("wait for `forkmesh up`")? {
+            break status;
+        }
+        for v in vehicle.drain()? {
+            reads.push((v.stamp_ns, v.watchdog_tripped));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    };
+    Ok((status, reads))
+}
+
 fn read_summary(file: &Path) -> Result<RunFigures> {
     let text = std::fs::read_to_string(file).with_context(|| format!("read {}", file.display()))?;
     let v: serde_json::Value =
@@ -296,6 +396,27 @@ fn read_summary(file: &Path) -> Result<RunFigures> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bridge_cycles_are_taken_within_each_run_and_trips_are_rising_edges() {
+        const MS: u64 = 1_000_000;
+        let run1: Vec<(u64, bool)> = (0..101).map(|i| (i * 20 * MS, false)).collect();
+        // A second run much later, with one late read and one trip.
+        let mut run2: Vec<(u64, bool)> = (0..10)
+            .map(|i| (10_000 * MS + i * 20 * MS, false))
+            .collect();
+        run2[5].0 += 30 * MS;
+        for r in &mut run2[6..8] {
+            r.0 += 30 * MS;
+            r.1 = true;
+        }
+        let c = BridgeCycles::of(&[run1, run2]);
+        assert_eq!(c.cycles, 100 + 9, "the gap between runs is no cycle");
+        assert_eq!(c.p50_ms, Some(20.0));
+        assert_eq!(c.max_ms, Some(50.0));
+        assert_eq!(c.watchdog_trips, 1);
+        assert_eq!(BridgeCycles::of(&[]).p99_ms, None);
+    }
 
     #[test]
     fn spread_is_min_median_max_of_the_figures_there_are() {
