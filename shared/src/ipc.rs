@@ -261,6 +261,66 @@ mod signals {
     }
 }
 
+/// What a driver's loop needs of its process: whether to go on, and a
+/// sleep that a stop ends. [`Mesh`] is the live one (both beat); a unit
+/// test's is [`Deadline`], so a session runs in-process with no iceoryx2.
+pub trait Running {
+    fn running(&self) -> bool;
+    /// Sleep `d`; false when the loop should end.
+    fn sleep(&self, d: Duration) -> bool;
+}
+
+impl Running for Mesh {
+    fn running(&self) -> bool {
+        Mesh::running(self)
+    }
+
+    fn sleep(&self, d: Duration) -> bool {
+        Mesh::sleep(self, d)
+    }
+}
+
+/// Runs until a point in time: a unit test's [`Running`].
+#[derive(Debug, Clone, Copy)]
+pub struct Deadline(pub std::time::Instant);
+
+impl Deadline {
+    pub fn after(d: Duration) -> Self {
+        Self(std::time::Instant::now() + d)
+    }
+}
+
+impl Running for Deadline {
+    fn running(&self) -> bool {
+        std::time::Instant::now() < self.0
+    }
+
+    fn sleep(&self, d: Duration) -> bool {
+        let left = self.0.saturating_duration_since(std::time::Instant::now());
+        std::thread::sleep(d.min(left));
+        self.running()
+    }
+}
+
+/// Where a driver's samples go: a [`Pub`] in the process, a
+/// `RefCell<Vec<T>>` that keeps them in a unit test.
+pub trait Publish<T> {
+    fn publish(&self, value: T) -> Result<(), IpcError>;
+}
+
+impl<T: Debug + ZeroCopySend + Validate + 'static> Publish<T> for Pub<T> {
+    fn publish(&self, value: T) -> Result<(), IpcError> {
+        Pub::publish(self, value)
+    }
+}
+
+impl<T> Publish<T> for std::cell::RefCell<Vec<T>> {
+    fn publish(&self, value: T) -> Result<(), IpcError> {
+        self.borrow_mut().push(value);
+        Ok(())
+    }
+}
+
 /// True once SIGINT or SIGTERM reached this process (sticky; see [`signals`]).
 pub fn termination_requested() -> bool {
     signals::requested()

@@ -2,6 +2,12 @@
 //! adapter may not be there yet), read in chunks stamped when they arrived.
 //! A real port and a simulator's pseudo-terminal look the same from here;
 //! modem-line calls fail on a pty (ENOTTY) and are best effort only.
+//!
+//! A [`Line`] is generic over its [`Port`], so that a driver's session, written
+//! against `Line<impl Port>`, runs unchanged over the TTY on the vehicle, the
+//! simulator's pseudo-terminal and, in unit tests, [`memory`]'s in-process line.
+
+pub mod memory;
 
 use serialport::{ClearBuffer, DataBits, Parity, SerialPort, StopBits, TTYPort};
 use std::io::{ErrorKind, Read, Write};
@@ -37,8 +43,27 @@ impl PortSpec {
     }
 }
 
-pub struct Line {
-    port: TTYPort,
+/// What a driver needs of its port: bytes both ways, a timeout on each
+/// read and write (a read that times out returns `TimedOut` or
+/// `WouldBlock`, as a TTY's does), and a way to drop unread input.
+pub trait Port: Read + Write {
+    fn set_timeout(&mut self, timeout: Duration);
+    /// Discard what arrived and was not read yet; best effort.
+    fn clear_input(&mut self);
+}
+
+impl Port for TTYPort {
+    fn set_timeout(&mut self, timeout: Duration) {
+        let _ = SerialPort::set_timeout(self, timeout);
+    }
+
+    fn clear_input(&mut self) {
+        let _ = self.clear(ClearBuffer::Input);
+    }
+}
+
+pub struct Line<P: Port = TTYPort> {
+    port: P,
     pub spec: PortSpec,
 }
 
@@ -103,6 +128,14 @@ impl Line {
             delay = (delay * 2).min(Duration::from_secs(2));
         }
     }
+}
+
+impl<P: Port> Line<P> {
+    /// A line over a port that is already open and configured (the
+    /// in-memory line of the tests); `spec` names it in errors.
+    pub fn over(port: P, spec: PortSpec) -> Self {
+        Self { port, spec }
+    }
 
     /// Read what arrived within `timeout` (possibly nothing), with the
     /// CLOCK_MONOTONIC stamp taken right after the bytes were read.
@@ -111,7 +144,7 @@ impl Line {
         buf: &'a mut [u8],
         timeout: Duration,
     ) -> Result<(&'a [u8], u64), LineError> {
-        let _ = self.port.set_timeout(timeout);
+        self.port.set_timeout(timeout);
         match self.port.read(buf) {
             Ok(n) => Ok((&buf[..n], crate::clock::now_ns())),
             // A signal (the termination request) interrupts a read: not an error.
@@ -131,7 +164,7 @@ impl Line {
     }
 
     pub fn write_all(&mut self, bytes: &[u8]) -> Result<(), LineError> {
-        let _ = self.port.set_timeout(Duration::from_millis(200));
+        self.port.set_timeout(Duration::from_millis(200));
         self.port
             .write_all(bytes)
             .and_then(|_| self.port.flush())
@@ -143,7 +176,7 @@ impl Line {
 
     /// Discard unread input (before a new request, after garbage).
     pub fn clear_input(&mut self) {
-        let _ = self.port.clear(ClearBuffer::Input);
+        self.port.clear_input();
     }
 }
 

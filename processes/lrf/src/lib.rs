@@ -6,12 +6,12 @@
 
 use anyhow::{Context, Result, anyhow, bail};
 use shared::config::VehicleConfig;
-use shared::ipc::{Domain, Mesh, Pub};
+use shared::ipc::{Domain, Mesh, Publish, Running};
 use shared::msg::{SCAN_STEPS, Scan, scan_flags};
 use shared::protocol::scip::{
     self, Command, Continuous, Encoding, Reply, ReplyParser, Request, ScanRequest, status,
 };
-use shared::serial::{Line, PortSpec};
+use shared::serial::{Line, Port, PortSpec};
 use shared::topics;
 use std::time::{Duration, Instant};
 
@@ -77,7 +77,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
 }
 
 /// Publish a scan without ranges that says what went wrong.
-fn report(scans: &Pub<Scan>, c: &mut Counters, status: [u8; 2], flags: u16) -> Result<()> {
+fn report(scans: &impl Publish<Scan>, c: &mut Counters, status: [u8; 2], flags: u16) -> Result<()> {
     c.seq += 1;
     let mut s = Scan::zeroed();
     s.stamp_ns = shared::clock::now_ns();
@@ -110,9 +110,9 @@ fn stream_request(skip: u8) -> Request {
 /// is published, with no quit, no wait for the line to drain and no
 /// start-up exchange, so a restarted driver is back within one scan.
 fn session(
-    mesh: &Mesh,
-    line: &mut Line,
-    scans: &Pub<Scan>,
+    mesh: &impl Running,
+    line: &mut Line<impl Port>,
+    scans: &impl Publish<Scan>,
     c: &mut Counters,
     skip: u8,
     timeout: Duration,
@@ -134,9 +134,9 @@ fn session(
 /// of exactly `md`'s stream arrives (the echo says start, end, cluster,
 /// interval and "for ever"), false when none does.
 fn adopt(
-    line: &mut Line,
+    line: &mut Line<impl Port>,
     parser: &mut ReplyParser,
-    scans: &Pub<Scan>,
+    scans: &impl Publish<Scan>,
     c: &mut Counters,
     md: &Request,
     window: Duration,
@@ -166,7 +166,7 @@ fn adopt(
 /// The full start-up: quit a stream, SCIP 2.0, version, parameters (the
 /// geometry checked), laser on, the stream asked for.
 fn start_up(
-    line: &mut Line,
+    line: &mut Line<impl Port>,
     parser: &mut ReplyParser,
     c: &mut Counters,
     md: &Request,
@@ -227,10 +227,10 @@ fn start_up(
 
 /// Publish the stream's scans until an error (or the process is asked to stop).
 fn stream(
-    mesh: &Mesh,
-    line: &mut Line,
+    mesh: &impl Running,
+    line: &mut Line<impl Port>,
     parser: &mut ReplyParser,
-    scans: &Pub<Scan>,
+    scans: &impl Publish<Scan>,
     c: &mut Counters,
     timeout: Duration,
 ) -> Result<()> {
@@ -287,7 +287,7 @@ fn stream(
 /// still draining) are skipped, broken ones counted. A lost or broken answer
 /// is asked for again, up to three times within `timeout`.
 fn transact(
-    line: &mut Line,
+    line: &mut Line<impl Port>,
     parser: &mut ReplyParser,
     c: &mut Counters,
     req: &Request,
@@ -341,4 +341,329 @@ fn scan_of(r: &Reply, stamp_ns: u64, c: &mut Counters) -> Result<Scan> {
     s.flags = scan_flags::VALID;
     s.dropped_lines = c.dropped_lines;
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serialport::Parity;
+    use shared::ipc::Deadline;
+    use shared::protocol::scip::CommandParser;
+    use shared::serial::memory::{self, DeviceEnd, MemoryPort};
+    use std::cell::RefCell;
+    use std::path::Path;
+
+    /// How the played sensor behaves.
+    struct Urg {
+        /// Streams `stream_request(0)` from the start (a killed predecessor's).
+        streaming: bool,
+        /// Each answer to a command comes this long after the command.
+        answer_after: Duration,
+        /// The bytes of the stream's k-th scan (from 0): sent as they are,
+        /// changed, or not at all.
+        shape: Box<dyn FnMut(i64, Vec<u8>) -> Option<Vec<u8>> + Send>,
+    }
+
+    impl Default for Urg {
+        fn default() -> Self {
+            Self {
+                streaming: false,
+                answer_after: Duration::ZERO,
+                shape: Box::new(|_, b| Some(b)),
+            }
+        }
+    }
+
+    /// Scan k's ranges: 1000 + k mm at every step.
+    fn ranges(k: i64) -> Vec<u16> {
+        vec![1000 + k as u16; SCAN_STEPS]
+    }
+
+    /// A URG-04LX played in a thread with the codec its emulator uses
+    /// (processes/sim/src/devices/urg.rs): SCIP2.0 answered 0E (already in
+    /// SCIP 2.0), VV and PP as a real sensor's, BM and QT acknowledged, MD
+    /// acknowledged and then a scan every 100 ms. Returns the echoes of the
+    /// commands it got once the driver's side is gone.
+    fn urg(dev: DeviceEnd, mut u: Urg) -> std::thread::JoinHandle<Vec<String>> {
+        std::thread::spawn(move || {
+            let mut parser = CommandParser::new();
+            let mut seen = Vec::new();
+            let period = Duration::from_millis(100);
+            let mut stream = u
+                .streaming
+                .then(|| (stream_request(0), Instant::now() + period, 0));
+            let mut answers: Vec<(Instant, Vec<u8>)> = Vec::new();
+            while let Ok(bytes) = dev.read(Duration::from_millis(5)) {
+                parser.push(&bytes);
+                while let Some(req) = parser.next_request() {
+                    let reply = match req {
+                        Err(rejected) => rejected.reply(),
+                        Ok(req) => {
+                            let echo = req.echo();
+                            seen.push(String::from_utf8_lossy(&echo).into_owned());
+                            match req.command {
+                                Command::Scip20 => Reply::status(echo, status::UNDEFINED_COMMAND),
+                                Command::Version => Reply::info(echo, scip::version_info()),
+                                Command::Parameters => Reply::info(echo, scip::parameter_info()),
+                                Command::Scan(_) => {
+                                    stream = Some((req, Instant::now() + period, 0));
+                                    Reply::status(echo, status::OK)
+                                }
+                                Command::Quit => {
+                                    stream = None;
+                                    Reply::status(echo, status::OK)
+                                }
+                                _ => Reply::status(echo, status::OK),
+                            }
+                        }
+                    };
+                    let due = Instant::now() + u.answer_after;
+                    answers.push((due, reply.encode().expect("an encodable answer")));
+                }
+                let now = Instant::now();
+                for (_, bytes) in answers.extract_if(.., |(due, _)| *due <= now) {
+                    dev.write(&bytes);
+                }
+                if let Some((req, next, k)) = &mut stream
+                    && now >= *next
+                {
+                    let scan =
+                        Reply::scan(req.echo_with_remaining(0), status::SCAN_DATA, 0, ranges(*k));
+                    if let Some(bytes) = (u.shape)(*k, scan.encode().expect("a scan")) {
+                        dev.write(&bytes);
+                    }
+                    *next += period;
+                    *k += 1;
+                }
+            }
+            seen
+        })
+    }
+
+    /// One session against `u` for at most `for_`, with the device
+    /// timeout `timeout`: the scans, the session's end, the commands.
+    fn session_with(
+        u: Urg,
+        for_: Duration,
+        timeout: Duration,
+    ) -> (Vec<Scan>, Result<()>, Vec<String>) {
+        let (port, dev) = memory::pair();
+        let spec = PortSpec::new(Path::new("urg"), 19_200, Parity::None);
+        let mut line: Line<MemoryPort> = Line::over(port, spec);
+        let device = urg(dev, u);
+        let scans = RefCell::new(Vec::new());
+        let mut c = Counters::default();
+        let end = session(
+            &Deadline::after(for_),
+            &mut line,
+            &scans,
+            &mut c,
+            0,
+            timeout,
+        );
+        drop(line);
+        (scans.into_inner(), end, device.join().unwrap())
+    }
+
+    const TIMEOUT: Duration = Duration::from_millis(1000);
+
+    /// Each scan's range at step 0, less 1000: which scan of the stream it was.
+    fn ks(scans: &[Scan]) -> Vec<i64> {
+        scans
+            .iter()
+            .map(|s| i64::from(s.ranges_mm[0]) - 1000)
+            .collect()
+    }
+
+    #[test]
+    fn a_session_starts_the_sensor_up_and_publishes_each_scan() {
+        let (scans, end, seen) = session_with(Urg::default(), Duration::from_millis(900), TIMEOUT);
+        end.unwrap();
+        assert_eq!(seen, ["QT", "SCIP2.0", "VV", "PP", "BM", "MD0044072501000"]);
+        assert!(scans.len() >= 3, "{} scans", scans.len());
+        assert_eq!(ks(&scans), (0..scans.len() as i64).collect::<Vec<_>>());
+        for (s, k) in scans.iter().zip(0..) {
+            assert_eq!(s.flags, scan_flags::VALID);
+            assert_eq!(usize::from(s.count), SCAN_STEPS);
+            assert!(s.ranges_mm.iter().all(|&r| r == 1000 + k), "scan {k}");
+            assert_eq!(s.dropped_lines, 0);
+        }
+        assert!(
+            scans
+                .windows(2)
+                .all(|w| w[1].seq == w[0].seq + 1 && w[1].stamp_ns > w[0].stamp_ns)
+        );
+    }
+
+    #[test]
+    fn a_sensor_already_streaming_is_adopted_without_a_command() {
+        let u = Urg {
+            streaming: true,
+            ..Urg::default()
+        };
+        let (scans, end, seen) = session_with(u, Duration::from_millis(450), TIMEOUT);
+        end.unwrap();
+        assert!(seen.is_empty(), "the driver sent {seen:?}");
+        assert!(scans.len() >= 3, "{} scans", scans.len());
+        assert_eq!(ks(&scans)[0], 0, "the adopted scan is published");
+    }
+
+    #[test]
+    fn a_silent_sensor_ends_the_session_with_an_error_and_no_scan() {
+        let (port, _dev) = memory::pair();
+        let mut line = Line::over(port, PortSpec::new(Path::new("urg"), 19_200, Parity::None));
+        let scans = RefCell::new(Vec::new());
+        let mut c = Counters::default();
+        let t = Instant::now();
+        let timeout = Duration::from_millis(300);
+        let end = session(
+            &Deadline::after(Duration::from_secs(5)),
+            &mut line,
+            &scans,
+            &mut c,
+            0,
+            timeout,
+        );
+        let e = format!("{:#}", end.unwrap_err());
+        assert!(
+            e.contains("stopped answering") && e.contains("SCIP2.0"),
+            "{e}"
+        );
+        assert!(scans.borrow().is_empty());
+        assert!(t.elapsed() < Duration::from_secs(2));
+    }
+
+    #[test]
+    fn a_stream_that_stops_is_given_up_after_the_device_timeout() {
+        let u = Urg {
+            shape: Box::new(|k, b| (k < 3).then_some(b)),
+            ..Urg::default()
+        };
+        let timeout = Duration::from_millis(400);
+        let (scans, end, _) = session_with(u, Duration::from_secs(5), timeout);
+        let e = format!("{:#}", end.unwrap_err());
+        assert!(e.contains("no scan for 400ms"), "{e}");
+        assert_eq!(ks(&scans), [0, 1, 2]);
+    }
+
+    #[test]
+    fn garbage_between_scans_is_counted_and_the_stream_resyncs() {
+        let u = Urg {
+            shape: Box::new(|k, b| {
+                Some(if k == 1 {
+                    [b"#$%&\n\x01\x02\n\n".as_slice(), &b].concat()
+                } else {
+                    b
+                })
+            }),
+            ..Urg::default()
+        };
+        let (scans, end, _) = session_with(u, Duration::from_millis(900), TIMEOUT);
+        end.unwrap();
+        assert_eq!(
+            ks(&scans),
+            (0..scans.len() as i64).collect::<Vec<_>>(),
+            "a scan was lost"
+        );
+        assert!(scans.len() >= 3);
+        assert_eq!(scans[0].dropped_lines, 0);
+        assert!(scans[1..].iter().all(|s| s.dropped_lines == 1));
+    }
+
+    #[test]
+    fn a_corrupt_scan_is_counted_and_dropped() {
+        let u = Urg {
+            shape: Box::new(|k, mut b| {
+                if k == 1 {
+                    // A range character of the first data line, after the
+                    // echo, status and time stamp lines.
+                    let at = b
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, c)| **c == b'\n')
+                        .nth(2)
+                        .unwrap()
+                        .0
+                        + 5;
+                    b[at] ^= 0x01;
+                }
+                Some(b)
+            }),
+            ..Urg::default()
+        };
+        let (scans, end, _) = session_with(u, Duration::from_millis(1000), TIMEOUT);
+        end.unwrap();
+        let ks = ks(&scans);
+        assert_eq!(ks[..3], [0, 2, 3], "the corrupt scan 1 was published");
+        assert!(scans[1..].iter().all(|s| s.dropped_lines == 1));
+    }
+
+    #[test]
+    fn a_sensor_that_answers_late_is_asked_again_and_its_answer_taken() {
+        // A third of the timeout is one attempt: each answer comes during
+        // the second.
+        let u = Urg {
+            answer_after: Duration::from_millis(150),
+            ..Urg::default()
+        };
+        let timeout = Duration::from_millis(300);
+        let (scans, end, seen) = session_with(u, Duration::from_millis(1600), timeout);
+        end.unwrap();
+        assert!(scans.len() >= 2, "{} scans", scans.len());
+        assert!(scans.iter().all(|s| s.flags == scan_flags::VALID));
+        assert_eq!(seen.iter().filter(|e| *e == "VV").count(), 2, "{seen:?}");
+    }
+
+    #[test]
+    fn a_laser_fault_at_start_up_is_a_device_status() {
+        let (port, dev) = memory::pair();
+        let mut line = Line::over(port, PortSpec::new(Path::new("urg"), 19_200, Parity::None));
+        let device = std::thread::spawn(move || {
+            let mut parser = CommandParser::new();
+            while let Ok(bytes) = dev.read(Duration::from_millis(5)) {
+                parser.push(&bytes);
+                while let Some(Ok(req)) = parser.next_request() {
+                    let s = match req.command {
+                        Command::LaserOn => status::LASER_MALFUNCTION,
+                        Command::Version => {
+                            dev.write(
+                                &Reply::info(req.echo(), scip::version_info())
+                                    .encode()
+                                    .unwrap(),
+                            );
+                            continue;
+                        }
+                        Command::Parameters => {
+                            dev.write(
+                                &Reply::info(req.echo(), scip::parameter_info())
+                                    .encode()
+                                    .unwrap(),
+                            );
+                            continue;
+                        }
+                        _ => status::OK,
+                    };
+                    dev.write(&Reply::status(req.echo(), s).encode().unwrap());
+                }
+            }
+        });
+        let scans = RefCell::new(Vec::new());
+        let mut c = Counters::default();
+        let end = session(
+            &Deadline::after(Duration::from_secs(5)),
+            &mut line,
+            &scans,
+            &mut c,
+            0,
+            TIMEOUT,
+        );
+        let e = end.unwrap_err();
+        let d = e.downcast_ref::<DeviceStatus>().expect("a device status");
+        assert_eq!(
+            (d.what, d.status),
+            ("BM (laser on)", status::LASER_MALFUNCTION)
+        );
+        drop(line);
+        device.join().unwrap();
+    }
 }

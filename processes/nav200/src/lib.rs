@@ -8,10 +8,10 @@
 use anyhow::{Result, bail};
 use shared::config::{Mount, VehicleConfig};
 use shared::geometry::{Pose2, wrap};
-use shared::ipc::{Domain, Mesh, Pub};
+use shared::ipc::{Domain, Mesh, Publish, Running};
 use shared::msg::Pose;
 use shared::protocol::nav200::{Position, Reply, Request, TelegramParser};
-use shared::serial::{Line, PortSpec};
+use shared::serial::{Line, Port, PortSpec};
 use shared::topics;
 use std::time::{Duration, Instant};
 
@@ -64,7 +64,7 @@ struct Driver {
 /// Read and drop what arrives until the line has been quiet for `quiet`
 /// (zero: only what is there now), for at most `cap`. Returns the bytes
 /// dropped.
-fn drain(line: &mut Line, quiet: Duration, cap: Duration) -> Result<usize> {
+fn drain(line: &mut Line<impl Port>, quiet: Duration, cap: Duration) -> Result<usize> {
     let start = Instant::now();
     let mut last = Instant::now();
     let mut dropped = 0;
@@ -97,7 +97,14 @@ pub fn vehicle_pose(unit: Pose2, mount: &Mount) -> Pose2 {
 }
 
 impl Driver {
-    fn session(&mut self, mesh: &Mesh, line: &mut Line, poses: &Pub<Pose>) -> Result<()> {
+    /// One connection to the unit, until it fails (Err: the caller
+    /// re-initialises) or `mesh` stops.
+    fn session(
+        &mut self,
+        mesh: &impl Running,
+        line: &mut Line<impl Port>,
+        poses: &impl Publish<Pose>,
+    ) -> Result<()> {
         let mut parser = TelegramParser::for_replies();
         let base = self.dropped;
         // A unit still in positioning mode (a predecessor put it there and
@@ -173,7 +180,7 @@ impl Driver {
     /// the session re-initialises after `device_timeout_ms`.
     fn transact(
         &mut self,
-        line: &mut Line,
+        line: &mut Line<impl Port>,
         parser: &mut TelegramParser,
         req: &Request,
         base: u32,
@@ -210,7 +217,7 @@ impl Driver {
         bail!("no answer to {req:?} ({late} late bytes dropped)")
     }
 
-    fn publish(&mut self, poses: &Pub<Pose>, p: &Position, stamp_ns: u64) -> Result<()> {
+    fn publish(&mut self, poses: &impl Publish<Pose>, p: &Position, stamp_ns: u64) -> Result<()> {
         if !p.is_valid() {
             return self.publish_invalid(poses, p.quality, p.reflectors);
         }
@@ -236,7 +243,12 @@ impl Driver {
         Ok(())
     }
 
-    fn publish_invalid(&mut self, poses: &Pub<Pose>, quality: u8, reflectors: u8) -> Result<()> {
+    fn publish_invalid(
+        &mut self,
+        poses: &impl Publish<Pose>,
+        quality: u8,
+        reflectors: u8,
+    ) -> Result<()> {
         self.seq += 1;
         poses.publish(Pose {
             stamp_ns: shared::clock::now_ns(),
@@ -254,8 +266,12 @@ impl Driver {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::protocol::nav200::{Position, Reply};
-    use std::io::{Read, Write};
+    use serialport::Parity;
+    use shared::ipc::Deadline;
+    use shared::protocol::nav200::{ErrorCode, Position, Reply};
+    use shared::serial::memory::{self, DeviceEnd, MemoryPort};
+    use std::cell::RefCell;
+    use std::path::Path;
 
     fn driver() -> Driver {
         Driver {
@@ -284,49 +300,219 @@ mod tests {
         }
     }
 
-    /// Hole 8 (issue 11). The unit (played here on a pseudo-terminal with
-    /// the emulator's codec) answers the first position request 150 ms late,
-    /// after the driver's 100 ms timeout, and the second one at once.
-    /// Before: the driver kept the late answer (fix A) and returned it for
-    /// the second request, stamped with that later read: an old pose that
-    /// looked fresh. After: the late answer is drained after the timeout and
-    /// the second request gets its own answer (fix B), stamped after it was
-    /// sent.
-    #[test]
-    fn a_late_answer_is_not_taken_for_the_next_request() {
-        let (mut unit, device) = serialport::TTYPort::pair().expect("a pseudo-terminal pair");
-        let path = serialport::SerialPort::name(&device).expect("the device side's name");
-        let mut line = Line::open(&PortSpec::new(
-            std::path::Path::new(&path),
-            19_200,
-            serialport::Parity::None,
-        ))
-        .unwrap();
-        // The unit's side stays open until the driver has read (a closed
-        // master side hangs the line up, pending bytes and all).
-        let (done, finished) = std::sync::mpsc::channel::<()>();
-        let answers = std::thread::spawn(move || {
-            let _ = serialport::SerialPort::set_timeout(&mut unit, Duration::from_millis(10));
-            let mut requests = TelegramParser::for_requests();
-            let (mut n, mut buf, start) = (0, [0u8; 64], Instant::now());
-            while n < 2 && start.elapsed() < Duration::from_secs(5) {
-                if let Ok(k) = unit.read(&mut buf) {
-                    requests.push(&buf[..k]);
-                }
-                while let Some(t) = requests.next_telegram() {
-                    assert_eq!((t.mode, t.func), (b'P', b'P'));
-                    n += 1;
-                    let reply = if n == 1 {
-                        std::thread::sleep(Duration::from_millis(150));
-                        Reply::Position(fix(1000))
-                    } else {
-                        Reply::Position(fix(2000))
+    /// A NAV200 played in a thread with the codec its emulator uses
+    /// (processes/sim/src/devices/nav200.rs): standby and positioning are
+    /// acknowledged, a position request in standby is refused as the unit
+    /// refuses it, and the n-th position answer (from 0, fix 1000 + 10 n mm)
+    /// goes through `shape`, which says after how long to send what, or
+    /// nothing. Returns the requests it got once the driver's side is gone.
+    fn unit(
+        dev: DeviceEnd,
+        positioning: bool,
+        mut shape: impl FnMut(usize, Vec<u8>) -> Option<(Duration, Vec<u8>)> + Send + 'static,
+    ) -> std::thread::JoinHandle<Vec<Request>> {
+        std::thread::spawn(move || {
+            let (mut parser, mut positioning, mut n) =
+                (TelegramParser::for_requests(), positioning, 0);
+            let mut seen = Vec::new();
+            while let Ok(bytes) = dev.read(Duration::from_millis(10)) {
+                parser.push(&bytes);
+                while let Some(t) = parser.next_telegram() {
+                    let req = Request::decode(&t).expect("the driver sends known requests");
+                    seen.push(req.clone());
+                    let reply = match req {
+                        Request::Standby | Request::Positioning => {
+                            positioning = req == Request::Positioning;
+                            Reply::ack_for(&req).expect("an ack")
+                        }
+                        Request::GetPosition if positioning => {
+                            n += 1;
+                            let answer = Reply::Position(fix(1000 + 10 * (n as i32 - 1)));
+                            if let Some((after, bytes)) = shape(n - 1, answer.encode()) {
+                                std::thread::sleep(after);
+                                dev.write(&bytes);
+                            }
+                            continue;
+                        }
+                        _ => Reply::Error {
+                            mode: t.mode,
+                            code: ErrorCode::wrong_mode(t.func, 2),
+                        },
                     };
-                    unit.write_all(&reply.encode()).unwrap();
+                    dev.write(&reply.encode());
                 }
             }
-            let _ = finished.recv_timeout(Duration::from_secs(5));
-            n
+            seen
+        })
+    }
+
+    fn at_once(_: usize, bytes: Vec<u8>) -> Option<(Duration, Vec<u8>)> {
+        Some((Duration::ZERO, bytes))
+    }
+
+    fn memory_line() -> (Line<MemoryPort>, DeviceEnd) {
+        let (port, dev) = memory::pair();
+        let spec = PortSpec::new(Path::new("nav200"), 19_200, Parity::Even);
+        (Line::over(port, spec), dev)
+    }
+
+    /// Runs one session for at most `for_`; the poses, the session's end,
+    /// the requests the unit got.
+    fn session(
+        d: &mut Driver,
+        for_: Duration,
+        positioning: bool,
+        shape: impl FnMut(usize, Vec<u8>) -> Option<(Duration, Vec<u8>)> + Send + 'static,
+    ) -> (Vec<Pose>, Result<()>, Vec<Request>) {
+        let (mut line, dev) = memory_line();
+        let unit = unit(dev, positioning, shape);
+        let poses = RefCell::new(Vec::new());
+        let end = d.session(&Deadline::after(for_), &mut line, &poses);
+        drop(line);
+        (poses.into_inner(), end, unit.join().unwrap())
+    }
+
+    fn xs_mm(poses: &[Pose]) -> Vec<i64> {
+        poses
+            .iter()
+            .map(|p| (p.x_m * 1000.0).round() as i64)
+            .collect()
+    }
+
+    #[test]
+    fn a_session_puts_the_unit_in_positioning_and_publishes_each_fix() {
+        let mut d = driver();
+        let (poses, end, seen) = session(&mut d, Duration::from_millis(550), false, at_once);
+        end.unwrap();
+        // The adoption's request is refused in standby: then the start-up.
+        assert_eq!(
+            seen[..4],
+            [
+                Request::GetPosition,
+                Request::Standby,
+                Request::Positioning,
+                Request::GetPosition
+            ]
+        );
+        // One fix per 100 ms poll in 550 ms.
+        assert!((4..=6).contains(&poses.len()), "{} poses", poses.len());
+        let xs = xs_mm(&poses);
+        assert_eq!(
+            xs,
+            (0..xs.len() as i64)
+                .map(|n| 1000 + 10 * n)
+                .collect::<Vec<_>>()
+        );
+        assert!(
+            poses
+                .iter()
+                .all(|p| p.valid && p.quality == 90 && p.dropped_frames == 0)
+        );
+        assert!(
+            poses
+                .windows(2)
+                .all(|w| w[1].seq == w[0].seq + 1 && w[1].stamp_ns > w[0].stamp_ns)
+        );
+    }
+
+    #[test]
+    fn a_unit_already_positioning_is_adopted_without_standby() {
+        let mut d = driver();
+        let (poses, end, seen) = session(&mut d, Duration::from_millis(350), true, at_once);
+        end.unwrap();
+        assert!(seen.iter().all(|r| *r == Request::GetPosition), "{seen:?}");
+        assert_eq!(
+            xs_mm(&poses)[..2],
+            [1000, 1010],
+            "the adopted answer is the first fix"
+        );
+    }
+
+    #[test]
+    fn a_silent_unit_ends_the_session_with_an_error_and_no_pose() {
+        let mut d = driver();
+        let (mut line, _dev) = memory_line();
+        let poses = RefCell::new(Vec::new());
+        let end = d.session(&Deadline::after(Duration::from_secs(5)), &mut line, &poses);
+        let e = format!("{:#}", end.unwrap_err());
+        assert!(e.contains("no answer to Standby"), "{e}");
+        assert!(poses.borrow().is_empty());
+    }
+
+    #[test]
+    fn a_unit_that_falls_silent_is_given_up_after_the_device_timeout() {
+        let mut d = driver();
+        d.timeout = Duration::from_millis(400);
+        let t = Instant::now();
+        let (poses, end, _) = session(&mut d, Duration::from_secs(5), false, |n, b| {
+            (n < 3).then_some((Duration::ZERO, b))
+        });
+        let e = format!("{:#}", end.unwrap_err());
+        assert!(e.contains("no answer for 400ms"), "{e}");
+        assert_eq!(xs_mm(&poses), [1000, 1010, 1020]);
+        assert!(
+            t.elapsed() < Duration::from_secs(4),
+            "gave up at the test's end"
+        );
+    }
+
+    #[test]
+    fn garbage_before_an_answer_is_skipped_and_the_answer_taken() {
+        let mut d = driver();
+        let (poses, end, _) = session(&mut d, Duration::from_millis(450), false, |_, b| {
+            Some((
+                Duration::ZERO,
+                [b"\xff\x00 line noise \x7f".as_slice(), &b].concat(),
+            ))
+        });
+        end.unwrap();
+        let xs = xs_mm(&poses);
+        assert!(xs.len() >= 3, "{xs:?}");
+        assert_eq!(
+            xs,
+            (0..xs.len() as i64)
+                .map(|n| 1000 + 10 * n)
+                .collect::<Vec<_>>()
+        );
+        // Bytes before an STX are noise, not frames.
+        assert!(poses.iter().all(|p| p.dropped_frames == 0));
+    }
+
+    #[test]
+    fn a_corrupt_answer_is_counted_and_dropped_and_the_next_poll_answered() {
+        let mut d = driver();
+        let (poses, end, _) = session(&mut d, Duration::from_millis(650), false, |n, mut b| {
+            if n == 1 {
+                *b.last_mut().unwrap() ^= 0x10; // the check byte
+            }
+            Some((Duration::ZERO, b))
+        });
+        end.unwrap();
+        let xs = xs_mm(&poses);
+        assert_eq!(
+            xs[..3],
+            [1000, 1020, 1030],
+            "the corrupt fix 1010 was published"
+        );
+        assert_eq!(poses[0].dropped_frames, 0);
+        assert!(
+            poses[1..].iter().all(|p| p.dropped_frames == 1),
+            "{poses:?}"
+        );
+    }
+
+    /// Hole 8 (issue 11). The unit answers the first position request
+    /// 150 ms late, after the driver's 100 ms timeout, and the second one at
+    /// once. Before: the driver kept the late answer (fix A) and returned it
+    /// for the second request, stamped with that later read: an old pose
+    /// that looked fresh. After: the late answer is drained after the
+    /// timeout and the second request gets its own answer (fix B), stamped
+    /// after it was sent.
+    #[test]
+    fn a_late_answer_is_not_taken_for_the_next_request() {
+        let (mut line, dev) = memory_line();
+        let unit = unit(dev, true, |n, b| {
+            Some((Duration::from_millis(if n == 0 { 150 } else { 0 }), b))
         });
         let mut d = driver();
         let mut parser = TelegramParser::for_replies();
@@ -340,13 +526,12 @@ mod tests {
             .unwrap();
         assert_eq!(
             second,
-            Reply::Position(fix(2000)),
+            Reply::Position(fix(1010)),
             "the late fix A was taken"
         );
         assert!(d.last_stamp > sent);
-        done.send(()).unwrap();
-        assert_eq!(answers.join().unwrap(), 2);
-        drop(device);
+        drop(line);
+        assert_eq!(unit.join().unwrap().len(), 2);
     }
 
     #[test]
