@@ -6,6 +6,9 @@
 //! supervisor/status; when restarts are exhausted it declares a safe stop (the
 //! PLC bridge then holds zero motion) and stays up saying why.
 //!
+//! What it decides is the pure core in [`lifecycle`], fed the events this
+//! shell sees and returning what to do; the shell does the system calls.
+//!
 //! Children die with the supervisor: each sets PR_SET_PDEATHSIG from its main
 //! thread and then checks that its parent is still the pid that spawned it,
 //! which closes the race of a supervisor killed between fork and prctl.
@@ -16,6 +19,7 @@
 //! and a child suspended with it would be killed as hung at the resume.
 
 pub mod launch;
+pub mod lifecycle;
 pub mod notify;
 pub mod policy;
 mod reap;
@@ -23,13 +27,12 @@ mod reap;
 pub use launch::Launch;
 
 use anyhow::{Context, Result};
-use policy::{Exit, Intensity};
+use lifecycle::{Action, Event, Level, Lifecycle};
+use policy::Exit;
 use shared::clock::now_ns;
 use shared::config::{MeshConfig, ProcessSpec};
 use shared::ipc::{Domain, Mesh, PREFIX_ENV, Sub};
-use shared::msg::{
-    MAX_PROCESSES, Pallet, Pose, ProcState, Scan, SimTruth, SupervisorStatus, VehicleState,
-};
+use shared::msg::{MAX_PROCESSES, Pallet, Pose, Scan, SimTruth, SupervisorStatus, VehicleState};
 use shared::topics;
 use std::path::PathBuf;
 use std::process::{Child, Command};
@@ -138,29 +141,14 @@ impl Probe {
     }
 }
 
+/// The shell's side of a child: its process and what watches it. Its
+/// lifecycle state is the core's ([`lifecycle::Child`], same index).
 struct Managed {
-    spec: ProcessSpec,
-    state: ProcState,
     child: Option<Child>,
     /// The child's pidfd, readable once it exited ([`reap`]).
     pidfd: Option<std::os::fd::OwnedFd>,
-    started: Option<Instant>,
-    started_ns: u64,
-    ready: bool,
     probe: Probe,
     heartbeat: shared::ipc::EventListener,
-    last_beat: Option<Instant>,
-    restart_at: Option<Instant>,
-    /// Restarts since the last stable run: the back-off exponent.
-    consecutive: u32,
-    restarts: u32,
-    last_exit: Option<Exit>,
-    died_at: Option<Instant>,
-    last_downtime: Option<Duration>,
-    /// Stopped on purpose (shutdown, rest_for_one): its exit is not a failure.
-    expected_exit: bool,
-    /// Why it was killed by the supervisor (a hang), for the history.
-    kill_cause: Option<String>,
     /// Its real-time scheduling was refused, and that was said.
     rt_warned: bool,
 }
@@ -170,10 +158,8 @@ pub struct Supervisor {
     domain: Domain,
     mesh: Mesh,
     children: Vec<Managed>,
-    intensity: Intensity,
-    start: Instant,
-    safe_stop: Option<String>,
-    pub history: Vec<Death>,
+    /// Every decision: see [`lifecycle`].
+    core: Lifecycle,
     seq: u64,
     stop: Option<Arc<AtomicBool>>,
 }
@@ -241,58 +227,30 @@ impl Supervisor {
         if cleaned > 0 {
             tracing::info!("cleaned {cleaned} dead nodes of domain {}", domain.prefix);
         }
+        let specs = lifecycle::selected(&cfg.processes, opts.sim, opts.record.as_deref());
+        anyhow::ensure!(
+            specs.len() <= MAX_PROCESSES,
+            "more than {MAX_PROCESSES} processes"
+        );
         let mut children = Vec::new();
-        let included = |p: &&ProcessSpec| {
-            (opts.sim || !p.sim_only) && (opts.record.is_some() || !p.record_only)
-        };
-        for spec in cfg.processes.iter().filter(included) {
-            let mut spec = spec.clone();
-            if let (true, Some(file)) = (spec.record_only, &opts.record) {
-                spec.args
-                    .extend(["-o".to_string(), file.display().to_string()]);
-            }
-            anyhow::ensure!(
-                children.len() < MAX_PROCESSES,
-                "more than {MAX_PROCESSES} processes"
-            );
+        for spec in &specs {
             children.push(Managed {
                 probe: Probe::open(&mesh, spec.ready_topic.as_deref())?,
                 heartbeat: mesh.heartbeat_listener(&spec.name)?,
-                spec,
-                state: ProcState::Waiting,
                 child: None,
                 pidfd: None,
-                started: None,
-                started_ns: 0,
-                ready: false,
-                last_beat: None,
-                restart_at: None,
-                consecutive: 0,
-                restarts: 0,
-                last_exit: None,
-                died_at: None,
-                last_downtime: None,
-                expected_exit: false,
-                kill_cause: None,
                 rt_warned: false,
             });
         }
         Ok(Self {
+            core: Lifecycle::new(cfg.supervisor.clone(), specs, Instant::now()),
             cfg,
             domain: domain.clone(),
             mesh,
             children,
-            intensity: Intensity::default(),
-            start: Instant::now(),
-            safe_stop: None,
-            history: Vec::new(),
             seq: 0,
             stop: opts.stop.clone(),
         })
-    }
-
-    fn now_s(&self) -> f64 {
-        self.start.elapsed().as_secs_f64()
     }
 
     /// Set from outside (see [`Options::stop`]).
@@ -308,7 +266,8 @@ impl Supervisor {
         let mut last_status = Instant::now() - Duration::from_secs(1);
         tracing::info!(
             "supervising {} in domain {}",
-            self.children
+            self.core
+                .children()
                 .iter()
                 .map(|c| c.spec.name.as_str())
                 .collect::<Vec<_>>()
@@ -340,7 +299,9 @@ impl Supervisor {
             let gap = last_tick.elapsed();
             last_tick = Instant::now();
             if gap > STALL {
-                self.unwatched(gap - tick);
+                // Time not watched does not count against a child.
+                let actions = self.core.on(Instant::now(), Event::Unwatched(gap - tick));
+                self.act(actions);
             }
             for i in 0..self.children.len() {
                 self.tend(i);
@@ -354,7 +315,7 @@ impl Supervisor {
             // timeout.
             if systemd.active() {
                 systemd.tick(
-                    self.all_ready() || self.safe_stop.is_some(),
+                    self.core.all_ready() || self.core.safe_stop().is_some(),
                     &self.summary(),
                 );
             }
@@ -366,163 +327,87 @@ impl Supervisor {
         Ok(())
     }
 
-    /// The supervisor did not run for `gap`: move every deadline it keeps
-    /// (last heartbeat, start of a start) later by as much, so a child is
-    /// judged only on time that was watched. Beats sent meanwhile are still
-    /// in the listeners and count at the next tick.
-    fn unwatched(&mut self, gap: Duration) {
-        tracing::warn!(
-            "the supervisor did not run for {} ms (stopped or starved): \
-             that time does not count against heartbeat and ready deadlines",
-            gap.as_millis()
-        );
-        for c in &mut self.children {
-            c.last_beat = c.last_beat.map(|b| b + gap);
-            c.started = c.started.map(|s| s + gap);
-        }
-    }
-
-    /// Every process of the mesh is ready.
-    fn all_ready(&self) -> bool {
-        self.children.iter().all(|c| c.ready)
-    }
-
     /// One line for `systemctl status`.
     fn summary(&self) -> String {
-        if let Some(reason) = &self.safe_stop {
+        if let Some(reason) = self.core.safe_stop() {
             return format!("SAFE STOP: {reason}");
         }
-        let ready = self.children.iter().filter(|c| c.ready).count();
-        let restarts: u32 = self.children.iter().map(|c| c.restarts).sum();
+        let ready = self.core.children().iter().filter(|c| c.ready).count();
+        let restarts: u32 = self.core.children().iter().map(|c| c.restarts).sum();
         format!("{ready}/{} ready, {restarts} restarts", self.children.len())
     }
 
-    fn deps_ready(&self, i: usize) -> bool {
-        self.children[i].spec.depends_on.iter().all(|d| {
-            // A dependency left out (sim_only without --sim) does not block.
-            self.children
-                .iter()
-                .find(|c| &c.spec.name == d)
-                .is_none_or(|c| c.ready)
-        })
-    }
-
-    /// One tick for child `i`: beats, reaping, readiness, hangs, (re)starts.
+    /// One tick for child `i`: its beat, its exit, then the core's
+    /// decision with the probe's answer.
     fn tend(&mut self, i: usize) {
         let now = Instant::now();
         let mut beat = false;
         let _ = self.children[i].heartbeat.try_wait(|_| beat = true);
         if beat {
-            self.children[i].last_beat = Some(now);
+            self.core.on(now, Event::Beat(i));
         }
-        let exited = self.children[i]
-            .child
-            .as_mut()
-            .and_then(|c| c.try_wait().ok().flatten());
+        let m = &mut self.children[i];
+        let exited = m.child.as_mut().and_then(|c| c.try_wait().ok().flatten());
         if let Some(status) = exited {
-            self.on_exit(i, Exit::from_status(status));
+            m.child = None;
+            m.pidfd = None;
+            let actions = self
+                .core
+                .on(now, Event::Exited(i, Exit::from_status(status)));
+            self.act(actions);
             return;
         }
-        let c = &mut self.children[i];
-        match c.state {
-            ProcState::Starting => {
-                let beat_seen = c.last_beat.zip(c.started).is_some_and(|(b, s)| b >= s);
-                if c.probe.ready(c.started_ns, beat_seen) {
-                    c.state = ProcState::Running;
-                    c.ready = true;
-                    if let Some(d) = c.died_at.take() {
-                        let down = d.elapsed();
-                        c.last_downtime = Some(down);
-                        let name = c.spec.name.clone();
-                        tracing::info!(
-                            "{name} is back: {:.3} s from its death to ready",
-                            down.as_secs_f64()
-                        );
-                        if let Some(h) = self
-                            .history
-                            .iter_mut()
-                            .rev()
-                            .find(|h| h.process == name && h.downtime_s.is_none())
-                        {
-                            h.downtime_s = Some(down.as_secs_f64());
-                        }
-                    } else {
-                        tracing::info!("{} ready", c.spec.name);
-                    }
-                } else if c.started.is_some_and(|s| {
-                    s.elapsed() > Duration::from_millis(self.cfg.supervisor.ready_timeout_ms)
-                }) {
-                    self.kill(
-                        i,
-                        format!(
-                            "not ready within {} ms",
-                            self.cfg.supervisor.ready_timeout_ms
-                        ),
-                    );
-                }
+        let ready = self
+            .core
+            .awaits_ready(i)
+            .is_some_and(|(since_ns, beat_seen)| m.probe.ready(since_ns, beat_seen));
+        let actions = self.core.on(now, Event::Tick { child: i, ready });
+        self.act(actions);
+    }
+
+    /// Carry out the core's decisions.
+    fn act(&mut self, actions: Vec<Action>) {
+        for action in actions {
+            match action {
+                Action::Spawn(i) => self.start_child(i),
+                Action::Kill(i) => self.signal(i, libc::SIGKILL),
+                Action::Term(i) => self.signal(i, libc::SIGTERM),
+                Action::Stop { child, timeout } => self.stop_child(child, timeout),
+                Action::Log(Level::Info, line) => tracing::info!("{line}"),
+                Action::Log(Level::Warn, line) => tracing::warn!("{line}"),
+                Action::Log(Level::Error, line) => tracing::error!("{line}"),
             }
-            ProcState::Running => {
-                let deadline = Duration::from_millis(c.spec.heartbeat_deadline_ms);
-                // Ready by its topic before its first beat arrived: the
-                // deadline runs from the start, not from a beat never seen.
-                let last = c.last_beat.or(c.started);
-                if last.is_none_or(|b| b.elapsed() > deadline) && c.kill_cause.is_none() {
-                    let age = c.last_beat.map_or("never".into(), |b| {
-                        format!("{} ms ago", b.elapsed().as_millis())
-                    });
-                    let cause = format!(
-                        "hung: last heartbeat {age} (deadline {} ms)",
-                        c.spec.heartbeat_deadline_ms
-                    );
-                    self.kill(i, cause);
-                }
-                let c = &mut self.children[i];
-                if c.started
-                    .is_some_and(|s| s.elapsed().as_secs_f64() > self.cfg.supervisor.stable_after_s)
-                {
-                    c.consecutive = 0;
-                }
-            }
-            ProcState::Waiting => {
-                if self.safe_stop.is_none() && self.deps_ready(i) {
-                    self.start_child(i);
-                }
-            }
-            ProcState::BackingOff => {
-                if self.safe_stop.is_none()
-                    && c.restart_at.is_some_and(|t| now >= t)
-                    && self.deps_ready(i)
-                {
-                    self.start_child(i);
-                }
-            }
-            ProcState::Stopped | ProcState::Stopping => {}
+        }
+    }
+
+    fn signal(&self, i: usize, sig: i32) {
+        if let Some(child) = &self.children[i].child {
+            signal(child, sig);
         }
     }
 
     fn start_child(&mut self, i: usize) {
-        let c = &mut self.children[i];
-        c.started_ns = now_ns();
-        match spawn(&c.spec, &self.domain) {
+        let spec = &self.core.children()[i].spec;
+        let started_ns = now_ns();
+        let event = match spawn(spec, &self.domain) {
             Ok(child) => {
-                tracing::info!("{} started (pid {})", c.spec.name, child.id());
-                c.pidfd = reap::pidfd(child.id());
-                check_realtime(&c.spec, child.id(), &mut c.rt_warned);
-                c.child = Some(child);
-                c.state = ProcState::Starting;
-                c.started = Some(Instant::now());
-                c.last_beat = None;
-                c.ready = false;
-                c.kill_cause = None;
-                c.expected_exit = false;
+                tracing::info!("{} started (pid {})", spec.name, child.id());
+                let m = &mut self.children[i];
+                m.pidfd = reap::pidfd(child.id());
+                check_realtime(spec, child.id(), &mut m.rt_warned);
+                m.child = Some(child);
+                Event::Spawned {
+                    child: i,
+                    started_ns,
+                }
             }
             Err(e) => {
                 tracing::error!("{e:#}");
-                c.state = ProcState::BackingOff;
-                c.restart_at =
-                    Some(Instant::now() + policy::backoff(&self.cfg.supervisor, c.consecutive));
+                Event::SpawnFailed(i)
             }
-        }
+        };
+        let actions = self.core.on(Instant::now(), event);
+        self.act(actions);
         // A dead predecessor's ports must not linger in the services it
         // used: removed while the successor execs and loads its
         // configuration, not before it is started (iceoryx2 keeps a
@@ -530,126 +415,35 @@ impl Supervisor {
         self.mesh.cleanup_dead_nodes();
     }
 
-    fn kill(&mut self, i: usize, cause: String) {
-        let c = &mut self.children[i];
-        tracing::warn!("{}: {cause}; killing it", c.spec.name);
-        if let Some(child) = &c.child {
-            signal(child, libc::SIGKILL);
-        }
-        c.kill_cause = Some(cause);
-    }
-
-    fn on_exit(&mut self, i: usize, exit: Exit) {
-        let now_s = self.now_s();
-        let c = &mut self.children[i];
-        c.child = None;
-        c.pidfd = None;
-        c.ready = false;
-        c.last_exit = Some(exit);
-        c.started = None;
-        if c.expected_exit {
-            c.expected_exit = false;
-            c.state = ProcState::Waiting;
-            return;
-        }
-        let cause = c
-            .kill_cause
-            .take()
-            .unwrap_or_else(|| format!("died: {exit}"));
-        tracing::warn!("{} {cause}", c.spec.name);
-        c.died_at.get_or_insert_with(Instant::now);
-        self.history.push(Death {
-            process: c.spec.name.clone(),
-            at_s: now_s,
-            exit,
-            cause: cause.clone(),
-            downtime_s: None,
-        });
-        if !policy::restarts(c.spec.restart, exit) {
-            tracing::info!("{}: {:?}, not restarted", c.spec.name, c.spec.restart);
-            c.state = ProcState::Stopped;
-            return;
-        }
-        if self.intensity.record(&self.cfg.supervisor, now_s) && self.safe_stop.is_none() {
-            let reason = format!(
-                "restart intensity exceeded: {} restarts within {} s, last {} ({cause})",
-                self.intensity.recent(),
-                self.cfg.supervisor.period_s,
-                c.spec.name
-            );
-            tracing::error!("SAFE STOP: {reason}; motion stays stopped, the supervisor stays up");
-            self.safe_stop = Some(reason);
-        }
-        let delay = policy::backoff(&self.cfg.supervisor, c.consecutive);
-        c.consecutive += 1;
-        c.restarts += 1;
-        c.state = ProcState::BackingOff;
-        c.restart_at = Some(Instant::now() + delay);
-        if self.safe_stop.is_none() {
-            tracing::info!(
-                "{}: restart {} in {} ms",
-                c.spec.name,
-                c.restarts,
-                delay.as_millis()
-            );
-        }
-        if c.spec.rest_for_one {
-            let name = c.spec.name.clone();
-            self.restart_dependents(&name);
-        }
-    }
-
-    /// rest_for_one: stop whatever depends on `name`, directly or not; each
-    /// starts again once `name` is ready.
-    fn restart_dependents(&mut self, name: &str) {
-        let mut gone = vec![name.to_string()];
-        for j in 0..self.children.len() {
-            let depends = self.children[j]
-                .spec
-                .depends_on
-                .iter()
-                .any(|d| gone.contains(d));
-            if depends {
-                gone.push(self.children[j].spec.name.clone());
-                let c = &mut self.children[j];
-                if let Some(child) = &c.child {
-                    tracing::info!("{} restarts with {name} (rest_for_one)", c.spec.name);
-                    c.expected_exit = true;
-                    signal(child, libc::SIGTERM);
-                }
-            }
-        }
-    }
-
-    /// SIGTERM in reverse start order, SIGKILL after each stop timeout, then
-    /// the domain's files.
+    /// SIGTERM in reverse start order, SIGKILL after each stop timeout.
     fn stop_all(&mut self) {
-        for c in self.children.iter_mut().rev() {
-            c.state = ProcState::Stopping;
-            // The last status says so: a stopped mesh is not a ready one.
-            c.ready = false;
-            let Some(mut child) = c.child.take() else {
-                continue;
-            };
-            signal(&child, libc::SIGTERM);
-            let deadline = Instant::now() + Duration::from_millis(c.spec.stop_timeout_ms);
-            loop {
-                if let Ok(Some(_)) = child.try_wait() {
-                    break;
-                }
-                if Instant::now() >= deadline {
-                    tracing::warn!(
-                        "{} did not stop within {} ms: SIGKILL",
-                        c.spec.name,
-                        c.spec.stop_timeout_ms
-                    );
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(5));
+        let actions = self.core.on(Instant::now(), Event::Stop);
+        self.act(actions);
+    }
+
+    /// SIGTERM, then SIGKILL once `timeout` has passed; reaped either way.
+    fn stop_child(&mut self, i: usize, timeout: Duration) {
+        let Some(mut child) = self.children[i].child.take() else {
+            return;
+        };
+        self.children[i].pidfd = None;
+        signal(&child, libc::SIGTERM);
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Ok(Some(_)) = child.try_wait() {
+                break;
             }
-            c.state = ProcState::Stopped;
+            if Instant::now() >= deadline {
+                tracing::warn!(
+                    "{} did not stop within {} ms: SIGKILL",
+                    self.core.children()[i].spec.name,
+                    timeout.as_millis()
+                );
+                let _ = child.kill();
+                let _ = child.wait();
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
         }
     }
 
@@ -660,18 +454,19 @@ impl Supervisor {
             seq: self.seq,
             supervisor_pid: std::process::id(),
             count: self.children.len() as u32,
-            safe_stop: self.safe_stop.is_some(),
-            total_restarts: self.children.iter().map(|c| c.restarts).sum(),
+            safe_stop: self.core.safe_stop().is_some(),
+            total_restarts: self.core.children().iter().map(|c| c.restarts).sum(),
             ..Default::default()
         };
-        s.set_reason(self.safe_stop.as_deref().unwrap_or(""));
-        for (row, c) in s.processes.iter_mut().zip(&self.children) {
+        s.set_reason(self.core.safe_stop().unwrap_or(""));
+        let children = self.core.children().iter().zip(&self.children);
+        for (row, (c, m)) in s.processes.iter_mut().zip(children) {
             row.set_name(&c.spec.name);
-            row.pid = c.child.as_ref().map_or(0, |ch| ch.id());
+            row.pid = m.child.as_ref().map_or(0, |ch| ch.id());
             row.state = c.state as u8;
             row.ready = c.ready;
             row.restarts = c.restarts;
-            row.started_ns = if c.child.is_some() { c.started_ns } else { 0 };
+            row.started_ns = if m.child.is_some() { c.started_ns } else { 0 };
             match c.last_exit {
                 Some(Exit::Code(code)) => row.last_exit_code = code,
                 Some(Exit::Signal(sig)) => {
@@ -709,7 +504,7 @@ pub fn supervise(opts: Options, domain: &Domain) -> Result<Vec<Death>> {
         shared::checkpoint::clear(d, domain);
     }
     // Every port of ours goes before the domain's files do.
-    let history = std::mem::take(&mut sup.history);
+    let history = sup.core.take_history();
     drop(sup);
     let left = shared::ipc::clean_domain(domain);
     if left > 0 {
