@@ -353,15 +353,17 @@ mod tests {
     use std::cell::RefCell;
     use std::path::Path;
 
+    /// The bytes of the stream's k-th scan (from 0): sent as they are,
+    /// changed, or not at all.
+    type Shape = Box<dyn FnMut(i64, Vec<u8>) -> Option<Vec<u8>> + Send>;
+
     /// How the played sensor behaves.
     struct Urg {
         /// Streams `stream_request(0)` from the start (a killed predecessor's).
         streaming: bool,
         /// Each answer to a command comes this long after the command.
         answer_after: Duration,
-        /// The bytes of the stream's k-th scan (from 0): sent as they are,
-        /// changed, or not at all.
-        shape: Box<dyn FnMut(i64, Vec<u8>) -> Option<Vec<u8>> + Send>,
+        shape: Shape,
     }
 
     impl Default for Urg {
