@@ -5,7 +5,9 @@
 
 pub mod pyenv;
 
+use shared::config::VehicleConfig;
 use shared::ipc::{Domain, Mesh};
+use shared::msg::SupervisorStatus;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Once;
@@ -290,18 +292,9 @@ impl TestMesh {
     /// warehouse map with its start moved into the aisle): a short mission
     /// that still picks, carries and places. Written into the test folder.
     pub fn short_mission(&self) -> PathBuf {
-        let map = std::fs::read_to_string(repo_root().join("config/maps/warehouse.toml"))
-            .expect("config/maps/warehouse.toml");
-        let start = map
-            .lines()
-            .find(|l| l.starts_with("start ="))
-            .expect("the map's start");
-        let map = map.replace(
-            start,
+        let map_file = self.write_map(&warehouse_with_start(
             r#"start = { name = "aisle", x_m = 21.0, y_m = 11.8, theta_rad = 0.0 }"#,
-        );
-        let map_file = self.dir.join("map.toml");
-        std::fs::write(&map_file, map).expect("write the map");
+        ));
         let mission = format!(
             "name = \"short\"\nmap = \"{}\"\n\n[[task]]\npallet = \"P1\"\nfrom = \"pickup\"\nto = \"drop\"\n",
             map_file.display()
@@ -472,5 +465,76 @@ impl Drop for Terminal {
         }
         let _ = self.shell.kill();
         let _ = self.shell.wait();
+    }
+}
+
+/// Send `sig` to `pid` (kill(2)); a pid already gone is no error.
+pub fn kill(pid: u32, sig: i32) {
+    // SAFETY: kill(2) on a pid; at worst ESRCH.
+    unsafe {
+        libc::kill(pid as i32, sig);
+    }
+}
+
+/// The pid of process `name` in a supervisor status, while it has one.
+pub fn pid_of(s: &SupervisorStatus, name: &str) -> Option<u32> {
+    s.rows()
+        .iter()
+        .find(|r| r.name() == name)
+        .map(|r| r.pid)
+        .filter(|&p| p > 0)
+}
+
+/// The pid of process `name` once it is ready.
+pub fn ready_pid_of(s: &SupervisorStatus, name: &str) -> Option<u32> {
+    s.rows()
+        .iter()
+        .find(|r| r.name() == name && r.ready)
+        .map(|r| r.pid)
+        .filter(|&p| p > 0)
+}
+
+/// Every process of the status is ready (and there is one).
+pub fn all_ready(s: &SupervisorStatus) -> bool {
+    s.count > 0 && s.rows().iter().all(|r| r.ready)
+}
+
+/// Each process's name and pid (0: none running).
+pub fn pids(s: &SupervisorStatus) -> Vec<(String, u32)> {
+    s.rows()
+        .iter()
+        .map(|r| (r.name().to_string(), r.pid))
+        .collect()
+}
+
+/// config/vehicle.toml, as the processes load it.
+pub fn vehicle_config() -> VehicleConfig {
+    VehicleConfig::load(&repo_root().join("config/vehicle.toml")).expect("config/vehicle.toml")
+}
+
+/// config/maps/warehouse.toml's text with its `start = ...` line replaced
+/// by `start`.
+pub fn warehouse_with_start(start: &str) -> String {
+    let map = std::fs::read_to_string(repo_root().join("config/maps/warehouse.toml"))
+        .expect("config/maps/warehouse.toml");
+    let line = map
+        .lines()
+        .find(|l| l.starts_with("start ="))
+        .expect("the map's start");
+    map.replace(line, start)
+}
+
+impl TestMesh {
+    /// Write a map into the test folder (map.toml); its path.
+    pub fn write_map(&self, text: &str) -> PathBuf {
+        let file = self.dir.join("map.toml");
+        std::fs::write(&file, text).expect("write the map");
+        file
+    }
+
+    /// Poll `f` until it returns Some, or panic after `timeout` saying
+    /// `what` with every process's log.
+    pub fn wait_for<T>(&self, timeout: Duration, what: &str, f: impl FnMut() -> Option<T>) -> T {
+        wait_until(timeout, f).unwrap_or_else(|| panic!("{what}\n{}", self.logs()))
     }
 }

@@ -42,21 +42,19 @@ fn a_configuration_goal_is_reached_on_the_live_mesh() {
     let poses = obs.subscriber(topics::POSE).unwrap();
     let status = obs.subscriber(topics::ACTION_STATUS).unwrap();
     let commands = Commander::with_defaults(&t.domain).unwrap();
-    wait_until(Duration::from_secs(30), || {
+    t.wait_for(Duration::from_secs(30), "no pose", || {
         poses.latest().unwrap().filter(|p| p.valid)
-    })
-    .unwrap_or_else(|| panic!("no pose\n{}", t.logs()));
+    });
     // The warehouse's home is (3, 3, 0): a goal ahead, offset and turned.
     let (gx, gy, gth) = (6.0, 3.6, 0.15);
     commands.send(configuration(1, gx, gy, gth));
     let started = Instant::now();
-    let done = wait_until(Duration::from_secs(90), || {
+    let done = t.wait_for(Duration::from_secs(90), "goal not reached", || {
         status
             .latest()
             .unwrap()
             .filter(|s| s.command_seq == 1 && s.reached)
-    })
-    .unwrap_or_else(|| panic!("goal not reached\n{}", t.logs()));
+    });
     let secs = started.elapsed().as_secs_f64();
     // Let it come to rest, then look at the truth.
     let rest = wait_until(Duration::from_secs(5), || {
@@ -89,25 +87,22 @@ fn a_stale_pose_stops_the_vehicle() {
     let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
     let poses = obs.subscriber(topics::POSE).unwrap();
     let commands = Commander::with_defaults(&t.domain).unwrap();
-    wait_until(Duration::from_secs(30), || {
+    t.wait_for(Duration::from_secs(30), "no pose", || {
         poses.latest().unwrap().filter(|p| p.valid)
-    })
-    .unwrap_or_else(|| panic!("no pose\n{}", t.logs()));
+    });
     commands.send(configuration(1, 14.0, 3.0, 0.0));
-    wait_until(Duration::from_secs(30), || {
+    t.wait_for(Duration::from_secs(30), "never moved", || {
         truth.latest().unwrap().filter(|s| s.v_mps > 0.2)
-    })
-    .unwrap_or_else(|| panic!("never moved\n{}", t.logs()));
+    });
     let v0 = truth.latest().unwrap().map_or(0.8, |s| s.v_mps);
     t.kill("nav200");
     let killed = Instant::now();
-    let zero = wait_until(Duration::from_secs(3), || {
+    let zero = t.wait_for(Duration::from_secs(3), "set-point not zeroed", || {
         truth
             .latest()
             .unwrap()
             .filter(|s| s.plc_setpoint_v_mps == 0.0)
-    })
-    .unwrap_or_else(|| panic!("set-point not zeroed\n{}", t.logs()));
+    });
     let zero_ms = killed.elapsed().as_secs_f64() * 1000.0;
     wait_until(Duration::from_secs(5), || {
         truth.latest().unwrap().filter(|s| s.v_mps.abs() < 1e-6)
@@ -122,9 +117,7 @@ fn a_stale_pose_stops_the_vehicle() {
     // kill; the action checks it every step (50 ms) and ramps down at the
     // stop deceleration (it may still speed up until the deadline); 150 ms
     // of slack for a loaded machine.
-    let cfg =
-        shared::config::VehicleConfig::load(&harness::repo_root().join("config/vehicle.toml"))
-            .unwrap();
+    let cfg = harness::vehicle_config();
     let ramp_ms = (v0 + 0.3 * cfg.limits.accel_max_mps2) / cfg.safety.stop_decel_mps2 * 1000.0;
     assert!(
         zero_ms < 300.0 + 50.0 + ramp_ms + 150.0,

@@ -2,7 +2,7 @@
 //! onto sim/frame, the camera process detects the pallet's AprilTag and
 //! publishes resource/pallet; the simulator's truth is the reference.
 
-use harness::{TestMesh, repo_root, wait_until};
+use harness::{TestMesh, wait_until, warehouse_with_start};
 use shared::geometry::wrap;
 use shared::topics;
 use std::time::{Duration, Instant};
@@ -11,14 +11,9 @@ use std::time::{Duration, Instant};
 fn the_pallet_seen_on_simulated_frames_matches_the_truth() {
     let mut t = TestMesh::new("camera_e2e");
     // The warehouse, with the vehicle 3.5 m in front of the pick-up pallet.
-    let map = std::fs::read_to_string(repo_root().join("config/maps/warehouse.toml")).unwrap();
-    let start = map.lines().find(|l| l.starts_with("start =")).unwrap();
-    let map = map.replace(
-        start,
+    let file = t.write_map(&warehouse_with_start(
         r#"start = { name = "before_pickup", x_m = 24.0, y_m = 12.1, theta_rad = 0.05 }"#,
-    );
-    let file = t.dir.join("map.toml");
-    std::fs::write(&file, map).unwrap();
+    ));
     t.set(&format!("sim.map=\"{}\"", file.display()))
         .set("sim.render_camera=true");
     // The camera rides on the fork carriage: it needs the fork height (the bridge).

@@ -2,7 +2,7 @@
 //! holds the fork at the height the PLC measures, and with no vehicle state
 //! to measure it from it refuses to drive rather than command a height.
 
-use harness::{TestMesh, wait_until};
+use harness::TestMesh;
 use shared::msg::MotorCommand;
 use shared::topics;
 use std::time::{Duration, Instant};
@@ -17,16 +17,16 @@ fn drive_without_fork_holds_the_fork_where_it_is() {
     t.start_sim().spawn("plc-bridge");
     let obs = t.observer();
     let vehicle = obs.subscriber(topics::VEHICLE).unwrap();
-    wait_until(Duration::from_secs(20), || vehicle.latest().unwrap())
-        .unwrap_or_else(|| panic!("no vehicle state\n{}", t.logs()));
+    t.wait_for(Duration::from_secs(20), "no vehicle state", || {
+        vehicle.latest().unwrap()
+    });
     t.spawn_args(
         "lift",
         &["drive", "--v", "0", "--fork", "0.3", "--for", "4"],
     );
-    let lifted = wait_until(Duration::from_secs(10), || {
+    let lifted = t.wait_for(Duration::from_secs(10), "the fork did not rise", || {
         vehicle.latest().unwrap().filter(|v| v.fork_m > 0.28)
-    })
-    .unwrap_or_else(|| panic!("the fork did not rise\n{}", t.logs()));
+    });
     t.wait_exit("lift", Duration::from_secs(10))
         .expect("the lift did not end");
     t.spawn_args("jog", &["drive", "--v", "0.3", "--for", "2"]);

@@ -2,7 +2,7 @@
 //! frames, a device that stops answering, an error status. Faults are scheduled
 //! in the simulator's emulators (`sim.faults`), the drivers are unchanged.
 
-use harness::{TestMesh, wait_until};
+use harness::TestMesh;
 use shared::msg::scan_flags;
 use shared::topics;
 use std::time::{Duration, Instant};
@@ -24,16 +24,15 @@ fn drivers_wait_for_ports_that_are_not_there_yet() {
     let poses = obs.subscriber(topics::POSE).unwrap();
     let scans = obs.subscriber(topics::SCAN).unwrap();
     let vehicle = obs.subscriber(topics::VEHICLE).unwrap();
-    wait_until(Duration::from_secs(20), || {
+    t.wait_for(Duration::from_secs(20), "no pose", || {
         poses.latest().unwrap().filter(|p| p.valid)
-    })
-    .unwrap_or_else(|| panic!("no pose\n{}", t.logs()));
-    wait_until(Duration::from_secs(20), || {
+    });
+    t.wait_for(Duration::from_secs(20), "no scan", || {
         scans.latest().unwrap().filter(|s| s.is_valid())
-    })
-    .unwrap_or_else(|| panic!("no scan\n{}", t.logs()));
-    wait_until(Duration::from_secs(20), || vehicle.latest().unwrap())
-        .unwrap_or_else(|| panic!("no vehicle state\n{}", t.logs()));
+    });
+    t.wait_for(Duration::from_secs(20), "no vehicle state", || {
+        vehicle.latest().unwrap()
+    });
     assert!(t.log("lrf").contains("opened after"), "{}", t.log("lrf"));
 }
 

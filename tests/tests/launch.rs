@@ -5,7 +5,7 @@
 //! checkpoints, not its shared memory, not the PLC. Two launches at the same
 //! moment: exactly one runs. A SIGKILLed supervisor does not block the next.
 
-use harness::{TestMesh, alive, wait_until};
+use harness::{TestMesh, alive, all_ready, pids, wait_until};
 use shared::ipc::Sub;
 use shared::msg::SupervisorStatus;
 use shared::topics;
@@ -14,22 +14,10 @@ use std::os::unix::fs::MetadataExt;
 use std::path::PathBuf;
 use std::time::Duration;
 
-fn all_ready(s: &SupervisorStatus) -> bool {
-    s.count > 0 && s.rows().iter().all(|r| r.ready)
-}
-
-fn pids(s: &SupervisorStatus) -> Vec<(String, u32)> {
-    s.rows()
-        .iter()
-        .map(|r| (r.name().to_string(), r.pid))
-        .collect()
-}
-
 fn ready_status(t: &TestMesh, sub: &Sub<SupervisorStatus>) -> SupervisorStatus {
-    wait_until(Duration::from_secs(30), || {
+    t.wait_for(Duration::from_secs(30), "mesh not ready", || {
         sub.latest().unwrap().filter(all_ready)
     })
-    .unwrap_or_else(|| panic!("mesh not ready\n{}", t.logs()))
 }
 
 /// What a second launch must leave alone: the device links (inode and

@@ -3,18 +3,10 @@
 //! its full log to `<log dir>/<process>.log`; a killed process's lines stay
 //! in its file and its successor appends.
 
-use harness::{TestMesh, wait_until};
+use harness::{TestMesh, ready_pid_of, wait_until};
 use shared::msg::SupervisorStatus;
 use shared::topics;
 use std::time::Duration;
-
-fn pid_of(s: &SupervisorStatus, name: &str) -> Option<u32> {
-    s.rows()
-        .iter()
-        .find(|r| r.name() == name && r.ready)
-        .map(|r| r.pid)
-        .filter(|&p| p > 0)
-}
 
 #[test]
 fn a_mesh_logs_to_files_and_its_terminal_shows_state_changes() {
@@ -65,7 +57,7 @@ fn a_mesh_logs_to_files_and_its_terminal_shows_state_changes() {
     );
 
     // SIGKILL the driver: its lines stay, its successor appends.
-    let old = pid_of(&status, "nav200").unwrap();
+    let old = ready_pid_of(&status, "nav200").unwrap();
     // SAFETY: kill(2) on a pid of this test's mesh.
     unsafe {
         libc::kill(old as i32, libc::SIGKILL);
@@ -73,7 +65,7 @@ fn a_mesh_logs_to_files_and_its_terminal_shows_state_changes() {
     wait_until(Duration::from_secs(30), || {
         sup.latest()
             .unwrap()
-            .and_then(|s| pid_of(&s, "nav200"))
+            .and_then(|s| ready_pid_of(&s, "nav200"))
             .filter(|&p| p != old)
     })
     .unwrap_or_else(|| panic!("nav200 did not come back\n{}", t.log("up")));

@@ -1,7 +1,7 @@
 //! The URG-04LX driver against the simulator's emulator: real processes, a real
 //! pseudo-terminal, real iceoryx2.
 
-use harness::{TestMesh, wait_until};
+use harness::TestMesh;
 use shared::geometry::{Pose2, ray_segment};
 use shared::map::Map;
 use shared::protocol::scip;
@@ -17,19 +17,16 @@ fn scans_show_the_walls_of_the_map_at_the_right_ranges() {
     let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
     // Skip the first scans: the driver may still be starting.
     let mut seen = 0;
-    let scan = wait_until(Duration::from_secs(20), || {
+    let scan = t.wait_for(Duration::from_secs(20), "no valid scans", || {
         let s = scans.latest().unwrap().filter(|s| s.is_valid())?;
         seen += 1;
         (seen >= 3).then_some(s)
-    })
-    .unwrap_or_else(|| panic!("no valid scans\n{}", t.logs()));
+    });
     let truth = truth.latest().unwrap().expect("truth");
     assert_eq!(scan.count as usize, shared::msg::SCAN_STEPS);
     assert_eq!(scan.first_step, scip::FIRST_STEP);
 
-    let cfg =
-        shared::config::VehicleConfig::load(&harness::repo_root().join("config/vehicle.toml"))
-            .unwrap();
+    let cfg = harness::vehicle_config();
     let map = Map::load(&harness::repo_root().join("config/maps/warehouse.toml")).unwrap();
     let segments = map.segments();
     let m = cfg.geometry.lrf_mount;
@@ -75,10 +72,9 @@ fn a_restarted_driver_adopts_the_running_stream() {
     t.start_sim().spawn("lrf");
     let obs = t.observer();
     let scans = obs.subscriber(topics::SCAN).unwrap();
-    wait_until(Duration::from_secs(20), || {
+    t.wait_for(Duration::from_secs(20), "no valid scans", || {
         scans.latest().unwrap().filter(|s| s.is_valid())
-    })
-    .unwrap_or_else(|| panic!("no valid scans\n{}", t.logs()));
+    });
     assert!(
         t.log("lrf").contains("URG: streaming\n"),
         "{}",
@@ -87,13 +83,16 @@ fn a_restarted_driver_adopts_the_running_stream() {
     t.kill("lrf");
     let killed = shared::clock::now_ns();
     t.spawn_args("successor", &["run", "lrf"]);
-    let scan = wait_until(Duration::from_secs(20), || {
-        scans
-            .latest()
-            .unwrap()
-            .filter(|s| s.is_valid() && s.stamp_ns > killed)
-    })
-    .unwrap_or_else(|| panic!("no scan from the successor\n{}", t.logs()));
+    let scan = t.wait_for(
+        Duration::from_secs(20),
+        "no scan from the successor",
+        || {
+            scans
+                .latest()
+                .unwrap()
+                .filter(|s| s.is_valid() && s.stamp_ns > killed)
+        },
+    );
     assert_eq!(scan.count as usize, shared::msg::SCAN_STEPS);
     let log = t.log("successor");
     assert!(log.contains("adopted the stream"), "{log}");

@@ -80,10 +80,9 @@ fn malformed_samples_on_every_topic_leave_the_mesh_up() {
                 .iter()
                 .all(|r| r.ready && r.state == ProcState::Running as u8)
     };
-    let before = wait_until(Duration::from_secs(60), || {
+    let before = t.wait_for(Duration::from_secs(60), "mesh not ready", || {
         sup.latest().unwrap().filter(ready)
-    })
-    .unwrap_or_else(|| panic!("mesh not ready\n{}", t.logs()));
+    });
     // The mesh's own traffic is valid: nothing refused so far.
     std::thread::sleep(Duration::from_secs(2));
     let log = t.log("up");
@@ -293,10 +292,11 @@ fn malformed_samples_on_every_topic_leave_the_mesh_up() {
     std::thread::sleep(Duration::from_millis(500));
 
     // Everyone is still up: the same pids, no restart.
-    let after = wait_until(Duration::from_secs(5), || {
-        sup.latest().unwrap().filter(ready)
-    })
-    .unwrap_or_else(|| panic!("the mesh is not all running\n{}", t.logs()));
+    let after = t.wait_for(
+        Duration::from_secs(5),
+        "the mesh is not all running",
+        || sup.latest().unwrap().filter(ready),
+    );
     assert_eq!(rows(&before), rows(&after), "a process died\n{}", t.logs());
     let log = t.log("up");
     // Each reader refused what it read (the first refusal is always logged).

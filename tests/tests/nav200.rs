@@ -1,6 +1,6 @@
 //! The NAV200 driver against the simulator's emulator.
 
-use harness::{TestMesh, wait_until};
+use harness::TestMesh;
 use shared::topics;
 use std::time::{Duration, Instant};
 
@@ -11,10 +11,9 @@ fn poses_arrive_near_the_truth_at_the_poll_rate() {
     let obs = t.observer();
     let poses = obs.subscriber(topics::POSE).unwrap();
     let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
-    wait_until(Duration::from_secs(20), || {
+    t.wait_for(Duration::from_secs(20), "no valid pose", || {
         poses.latest().unwrap().filter(|p| p.valid)
-    })
-    .unwrap_or_else(|| panic!("no valid pose\n{}", t.logs()));
+    });
     let start = Instant::now();
     let mut n = 0;
     let mut worst: f64 = 0.0;
@@ -47,10 +46,9 @@ fn a_restarted_driver_adopts_a_unit_still_positioning() {
     t.start_sim().spawn("nav200");
     let obs = t.observer();
     let poses = obs.subscriber(topics::POSE).unwrap();
-    wait_until(Duration::from_secs(20), || {
+    t.wait_for(Duration::from_secs(20), "no valid pose", || {
         poses.latest().unwrap().filter(|p| p.valid)
-    })
-    .unwrap_or_else(|| panic!("no valid pose\n{}", t.logs()));
+    });
     assert!(
         t.log("nav200").contains("NAV200: positioning\n"),
         "{}",
@@ -59,10 +57,11 @@ fn a_restarted_driver_adopts_a_unit_still_positioning() {
     t.kill("nav200");
     let killed = shared::clock::now_ns();
     t.spawn_args("successor", &["run", "nav200"]);
-    let first = wait_until(Duration::from_secs(20), || {
-        poses.latest().unwrap().filter(|p| p.stamp_ns > killed)
-    })
-    .unwrap_or_else(|| panic!("no pose from the successor\n{}", t.logs()));
+    let first = t.wait_for(
+        Duration::from_secs(20),
+        "no pose from the successor",
+        || poses.latest().unwrap().filter(|p| p.stamp_ns > killed),
+    );
     // Its very first answer is a fix: the unit never left positioning.
     assert!(first.valid, "{first:?}");
     let log = t.log("successor");

@@ -6,7 +6,7 @@
 //! metres driven after the input went stale) are single runs in a debug
 //! build; `forkmesh latency` measures them in release over many runs.
 
-use harness::{TestMesh, repo_root};
+use harness::{TestMesh, vehicle_config, warehouse_with_start};
 use shared::commander::Commander;
 use shared::config::VehicleConfig;
 use shared::geometry::Pose2;
@@ -17,10 +17,6 @@ use shared::msg::{
 };
 use shared::topics;
 use std::time::{Duration, Instant};
-
-fn config() -> VehicleConfig {
-    VehicleConfig::load(&repo_root().join("config/vehicle.toml")).unwrap()
-}
 
 /// The reflexive layer and the action process; the test plays the sequencer.
 fn reflexive(t: &mut TestMesh) {
@@ -159,7 +155,7 @@ fn command(seq: u64, mode: ActionMode, f: impl FnOnce(&mut ActionCommand)) -> Ac
 /// go on when scans are fresh again.
 #[test]
 fn a_frozen_or_killed_laser_stops_every_moving_mode_and_it_goes_on_after() {
-    let cfg = config();
+    let cfg = vehicle_config();
     let mut t = TestMesh::new("protective_lrf");
     reflexive(&mut t);
     let mut w = Watch::new(&t);
@@ -258,21 +254,15 @@ fn a_frozen_or_killed_laser_stops_every_moving_mode_and_it_goes_on_after() {
 /// and a box 3.3 m behind it, which the laser (looking ahead) cannot see;
 /// out of the circle the rear sweeps when the truck turns on the spot.
 fn box_behind_map(t: &TestMesh) -> std::path::PathBuf {
-    let map = std::fs::read_to_string(repo_root().join("config/maps/warehouse.toml")).unwrap();
-    let start = map.lines().find(|l| l.starts_with("start =")).unwrap();
+    let map = warehouse_with_start(
+        r#"start = { name = "aisle", x_m = 5.5, y_m = 4.5, theta_rad = 0.0 }"#,
+    );
     let column = map.lines().find(|l| l.contains("a column")).unwrap();
-    let map = map
-        .replace(
-            start,
-            r#"start = { name = "aisle", x_m = 5.5, y_m = 4.5, theta_rad = 0.0 }"#,
-        )
-        .replace(
-            column,
-            &format!("{column}\n  {{ x_m = 2.2, y_m = 4.5, r_m = 0.3 }},"),
-        );
-    let file = t.dir.join("map.toml");
-    std::fs::write(&file, map).unwrap();
-    file
+    let map = map.replace(
+        column,
+        &format!("{column}\n  {{ x_m = 2.2, y_m = 4.5, r_m = 0.3 }},"),
+    );
+    t.write_map(&map)
 }
 
 /// Hole 6, reversing: reversed legs used no obstacle input at all and the
@@ -282,7 +272,7 @@ fn box_behind_map(t: &TestMesh) -> std::path::PathBuf {
 /// speed the rear bumper stops within its travel.
 #[test]
 fn reversing_is_refused_into_the_unseen_and_stops_before_what_was_seen() {
-    let cfg = config();
+    let cfg = vehicle_config();
     let mut t = TestMesh::new("protective_reverse");
     let map = box_behind_map(&t);
     t.set(&format!("sim.map=\"{}\"", map.display()));
@@ -462,7 +452,7 @@ fn sequencer_state(sub: &Sub<SequencerState>, last: &mut Option<SequencerState>)
 /// sequencer in Fault until `forkmesh reset`.
 #[test]
 fn a_hung_sequencer_stops_the_truck_and_an_estop_while_the_bridge_was_out_needs_a_reset() {
-    let cfg = config();
+    let cfg = vehicle_config();
     let mut t = TestMesh::new("protective_seq");
     vehicle(&mut t, false);
     let mut w = Watch::new(&t);
@@ -586,7 +576,7 @@ fn a_box_beside_the_pallet_pocket_stops_the_engagement_until_it_is_gone() {
     let s = w.truth();
     eprintln!(
         "protective: box beside the pocket: stopped with the body front {:.2} m before it; engaged after it went",
-        (bx - 0.08) - (stopped_at.x_m + config().geometry.front_m)
+        (bx - 0.08) - (stopped_at.x_m + vehicle_config().geometry.front_m)
     );
     assert_eq!(s.collisions, 0);
     assert_eq!(s.pallet_strikes, 0);

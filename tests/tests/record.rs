@@ -364,13 +364,16 @@ fn up_record_supervises_the_recorder_and_a_restart_writes_the_next_segment() {
     };
     let all_ready =
         |s: &shared::msg::SupervisorStatus| s.count > 0 && s.rows().iter().all(|r| r.ready);
-    let first = wait_until(Duration::from_secs(60), || {
-        sup.latest()
-            .unwrap()
-            .filter(all_ready)
-            .and_then(|s| recorder_pid(&s))
-    })
-    .unwrap_or_else(|| panic!("no ready recorder in the mesh\n{}", t.logs()));
+    let first = t.wait_for(
+        Duration::from_secs(60),
+        "no ready recorder in the mesh",
+        || {
+            sup.latest()
+                .unwrap()
+                .filter(all_ready)
+                .and_then(|s| recorder_pid(&s))
+        },
+    );
     assert!(
         file.exists(),
         "{} not created\n{}",
@@ -382,13 +385,16 @@ fn up_record_supervises_the_recorder_and_a_restart_writes_the_next_segment() {
     unsafe {
         libc::kill(first as i32, libc::SIGKILL);
     }
-    let second = wait_until(Duration::from_secs(30), || {
-        sup.latest()
-            .unwrap()
-            .and_then(|s| recorder_pid(&s))
-            .filter(|&p| p != first)
-    })
-    .unwrap_or_else(|| panic!("the recorder was not restarted\n{}", t.logs()));
+    let second = t.wait_for(
+        Duration::from_secs(30),
+        "the recorder was not restarted",
+        || {
+            sup.latest()
+                .unwrap()
+                .and_then(|s| recorder_pid(&s))
+                .filter(|&p| p != first)
+        },
+    );
     assert!(second > 0);
     assert!(
         wait_until(Duration::from_secs(10), || next.exists().then_some(())).is_some(),

@@ -9,18 +9,10 @@
 //! The simulator is the world, not part of the vehicle: it is not killed here
 //! (its restart is covered by tests/supervisor.rs).
 
-use harness::{MISSION_TIMEOUT_S, TestMesh};
-use shared::msg::{SeqState, SequencerState, StepKind, SupervisorStatus};
+use harness::{MISSION_TIMEOUT_S, TestMesh, ready_pid_of};
+use shared::msg::{SeqState, SequencerState, StepKind};
 use shared::topics;
 use std::time::{Duration, Instant};
-
-fn pid_of(s: &SupervisorStatus, name: &str) -> Option<u32> {
-    s.rows()
-        .iter()
-        .find(|r| r.name() == name && r.ready)
-        .map(|r| r.pid)
-        .filter(|&p| p > 0)
-}
 
 /// Run the short mission, SIGKILL `process` when `when` first holds for the
 /// sequencer's state and the vehicle's true speed; with `stands`, check that
@@ -56,7 +48,7 @@ fn kill_during(
         }
         if let (Some(s), Some(st)) = (&state, &status)
             && when(s, speed)
-            && let Some(pid) = pid_of(st, process)
+            && let Some(pid) = ready_pid_of(st, process)
         {
             break pid;
         }

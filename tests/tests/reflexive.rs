@@ -23,12 +23,12 @@ fn a_constant_jog_follows_the_arc_of_the_kinematic_model() {
     let obs = t.observer();
     let poses = obs.subscriber(topics::POSE).unwrap();
     let vehicle = obs.subscriber(topics::VEHICLE).unwrap();
-    wait_until(Duration::from_secs(20), || vehicle.latest().unwrap())
-        .unwrap_or_else(|| panic!("no vehicle state\n{}", t.logs()));
-    let p0 = wait_until(Duration::from_secs(20), || {
+    t.wait_for(Duration::from_secs(20), "no vehicle state", || {
+        vehicle.latest().unwrap()
+    });
+    let p0 = t.wait_for(Duration::from_secs(20), "no pose", || {
         poses.latest().unwrap().filter(|p| p.valid)
-    })
-    .unwrap_or_else(|| panic!("no pose\n{}", t.logs()));
+    });
     let (v, delta): (f64, f64) = (0.4, -0.25);
     t.spawn_args(
         "drive",
@@ -100,10 +100,9 @@ fn killing_the_bridge_trips_the_plc_and_the_vehicle_stops() {
     let obs = t.observer();
     let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
     t.spawn_args("drive", &["drive", "--v", "0.5", "--for", "20"]);
-    wait_until(Duration::from_secs(20), || {
+    t.wait_for(Duration::from_secs(20), "never reached speed", || {
         truth.latest().unwrap().filter(|s| s.v_mps > 0.45)
-    })
-    .unwrap_or_else(|| panic!("never reached speed\n{}", t.logs()));
+    });
     t.kill("plc-bridge");
     let killed = Instant::now();
     let tripped = wait_until(Duration::from_secs(3), || {
@@ -163,13 +162,16 @@ fn a_stale_motor_command_gives_zero_setpoints_within_the_deadline() {
     assert!(reached, "set-point never reached the PLC\n{}", t.logs());
     publish(0.3);
     let last = Instant::now();
-    wait_until(Duration::from_secs(2), || {
-        truth
-            .latest()
-            .unwrap()
-            .filter(|s| s.plc_setpoint_v_mps == 0.0)
-    })
-    .unwrap_or_else(|| panic!("set-points never went to zero\n{}", t.logs()));
+    t.wait_for(
+        Duration::from_secs(2),
+        "set-points never went to zero",
+        || {
+            truth
+                .latest()
+                .unwrap()
+                .filter(|s| s.plc_setpoint_v_mps == 0.0)
+        },
+    );
     let zero_ms = last.elapsed().as_secs_f64() * 1000.0;
     let state = vehicle.latest().unwrap().expect("vehicle state");
     eprintln!(

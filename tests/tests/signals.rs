@@ -3,30 +3,12 @@
 //! terminal, runs on with the same processes; a termination request sent
 //! while it is stopped is not lost to the SIGCONT that follows it.
 
-use harness::{TestMesh, alive, proc_state, wait_until};
+use harness::{TestMesh, alive, all_ready, kill, pids, proc_state, wait_until};
 use shared::clock::now_ns;
 use shared::ipc::Sub;
 use shared::msg::SupervisorStatus;
 use shared::topics;
 use std::time::{Duration, Instant};
-
-fn kill(pid: u32, sig: i32) {
-    // SAFETY: kill(2) on a pid; at worst ESRCH.
-    unsafe {
-        libc::kill(pid as i32, sig);
-    }
-}
-
-fn all_ready(s: &SupervisorStatus) -> bool {
-    s.count > 0 && s.rows().iter().all(|r| r.ready)
-}
-
-fn pids(s: &SupervisorStatus) -> Vec<(String, u32)> {
-    s.rows()
-        .iter()
-        .map(|r| (r.name().to_string(), r.pid))
-        .collect()
-}
 
 fn ready_status(t: &TestMesh, sub: &Sub<SupervisorStatus>, log: &str) -> SupervisorStatus {
     wait_until(Duration::from_secs(30), || {

@@ -2,41 +2,11 @@
 //! hangs, escalates to a safe stop instead of a restart storm, takes its
 //! children with it and leaves nothing behind.
 
-use harness::{TestMesh, wait_until};
+use harness::{TestMesh, alive, all_ready, kill, pid_of, wait_until};
 use shared::clock::now_ns;
 use shared::msg::{ProcState, SupervisorStatus};
 use shared::topics;
 use std::time::{Duration, Instant};
-
-fn pid_of(s: &SupervisorStatus, name: &str) -> Option<u32> {
-    s.rows()
-        .iter()
-        .find(|r| r.name() == name)
-        .map(|r| r.pid)
-        .filter(|&p| p > 0)
-}
-
-fn all_ready(s: &SupervisorStatus) -> bool {
-    s.count > 0 && s.rows().iter().all(|r| r.ready)
-}
-
-fn alive(pid: u32) -> bool {
-    // A zombie is dead for our purpose: it runs no code.
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => !stat
-            .rsplit(')')
-            .next()
-            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
-        Err(_) => false,
-    }
-}
-
-fn kill(pid: u32, sig: i32) {
-    // SAFETY: kill(2) on a pid; at worst ESRCH.
-    unsafe {
-        libc::kill(pid as i32, sig);
-    }
-}
 
 fn up(name: &str, mesh_file: Option<&str>) -> TestMesh {
     let mut t = TestMesh::new(name);
@@ -52,10 +22,9 @@ fn up(name: &str, mesh_file: Option<&str>) -> TestMesh {
 }
 
 fn ready_status(t: &TestMesh, sub: &shared::ipc::Sub<SupervisorStatus>) -> SupervisorStatus {
-    wait_until(Duration::from_secs(30), || {
+    t.wait_for(Duration::from_secs(30), "mesh not ready", || {
         sub.latest().unwrap().filter(all_ready)
     })
-    .unwrap_or_else(|| panic!("mesh not ready\n{}", t.logs()))
 }
 
 #[test]

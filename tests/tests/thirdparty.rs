@@ -12,9 +12,8 @@
 //! them only with FORKMESH_THIRDPARTY_STRICT=1.
 
 use harness::pyenv::{ChildGuard, python, thirdparty_dir};
-use harness::{TestMesh, repo_root, wait_until};
+use harness::{TestMesh, repo_root, vehicle_config, wait_until};
 use serde_json::Value as Json;
-use shared::config::VehicleConfig;
 use shared::geometry::{Pose2, ray_disk, ray_segment, wrap};
 use shared::map::Map;
 use shared::msg::{SimTruth, plc_status};
@@ -82,12 +81,9 @@ fn report_deviations(script: &str, json: &Json) {
 fn truth_now(t: &TestMesh) -> SimTruth {
     let obs = t.observer();
     let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
-    wait_until(Duration::from_secs(20), || truth.latest().unwrap())
-        .unwrap_or_else(|| panic!("no sim/truth\n{}", t.logs()))
-}
-
-fn vehicle_config() -> VehicleConfig {
-    VehicleConfig::load(&repo_root().join("config/vehicle.toml")).unwrap()
+    t.wait_for(Duration::from_secs(20), "no sim/truth", || {
+        truth.latest().unwrap()
+    })
 }
 
 // ---------------------------------------------------------------------------
@@ -282,8 +278,9 @@ fn a_modbus_master_on_minimalmodbus_arms_the_plc_and_the_watchdog_trips_it() {
     t.start_sim();
     let obs = t.observer();
     let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
-    let first = wait_until(Duration::from_secs(20), || truth.latest().unwrap())
-        .unwrap_or_else(|| panic!("no sim/truth\n{}", t.logs()));
+    let first = t.wait_for(Duration::from_secs(20), "no sim/truth", || {
+        truth.latest().unwrap()
+    });
     assert!(
         first.plc_status & plc_status::WATCHDOG_TRIPPED != 0,
         "the PLC starts tripped: {first:?}"

@@ -5,8 +5,8 @@
 //! poses equal to what a subscriber of resource/pose saw, while a second
 //! client that stops reading loses its own frames and nobody else's.
 
+use harness::TestMesh;
 use harness::pyenv::{ChildGuard, python, thirdparty_dir};
-use harness::{TestMesh, wait_until};
 use serde_json::Value as Json;
 use shared::topics;
 use std::io::{Read, Write};
@@ -55,12 +55,11 @@ fn result(
 
 /// The address the view logged, `ws://127.0.0.1:PORT`.
 fn listening(t: &TestMesh) -> String {
-    wait_until(Duration::from_secs(30), || {
+    t.wait_for(Duration::from_secs(30), "the view did not start", || {
         let log = t.log("view");
         let at = log.find("listening on ws://")? + "listening on ".len();
         log[at..].split_whitespace().next().map(str::to_string)
     })
-    .unwrap_or_else(|| panic!("the view did not start\n{}", t.logs()))
 }
 
 #[test]
