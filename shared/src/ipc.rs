@@ -517,6 +517,16 @@ impl Mesh {
     }
 }
 
+/// The descriptor a listener's wake-ups arrive on, for a `poll` that waits
+/// on it beside other descriptors (the supervisor: pidfds and listeners).
+/// Only to poll: reading or closing it is the listener's business.
+pub fn listener_fd(listener: &EventListener) -> std::os::fd::RawFd {
+    use iceoryx2::prelude::FileDescriptorBased;
+    // SAFETY: the handle of a descriptor that lives as long as `listener`;
+    // the caller only polls it.
+    unsafe { listener.file_descriptor().native_handle() }
+}
+
 /// A topic's publish-subscribe service with forkmesh's QoS (see [`qos`]);
 /// for tools that need iceoryx2's own ports (the latency tool).
 pub fn pubsub_service<T: Debug + ZeroCopySend + 'static>(

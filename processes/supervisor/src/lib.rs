@@ -34,6 +34,7 @@ use shared::config::{MeshConfig, ProcessSpec};
 use shared::ipc::{Domain, Mesh, PREFIX_ENV, Sub};
 use shared::msg::{MAX_PROCESSES, Pallet, Pose, Scan, SimTruth, SupervisorStatus, VehicleState};
 use shared::topics;
+use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::process::{Child, Command};
 use std::sync::Arc;
@@ -118,9 +119,26 @@ impl Probe {
         })
     }
 
+    /// The listener whose wake-up may mean ready: the topic's (None for
+    /// heartbeat readiness: the heartbeat's listener is the one).
+    fn listener(&self) -> Option<&shared::ipc::EventListener> {
+        match self {
+            Probe::Heartbeat => None,
+            Probe::Pose(s) => Some(s.listener()),
+            Probe::Scan(s) => Some(s.listener()),
+            Probe::Vehicle(s) => Some(s.listener()),
+            Probe::Pallet(s) => Some(s.listener()),
+            Probe::Truth(s) => Some(s.listener()),
+        }
+    }
+
     /// A valid sample stamped after `since_ns` arrived (or, for heartbeat
     /// readiness, a beat was seen).
     fn ready(&self, since_ns: u64, beat_seen: bool) -> bool {
+        if let Some(l) = self.listener() {
+            // Its wake-ups are consumed here, or the wait would spin on them.
+            let _ = l.try_wait(|_| {});
+        }
         let fresh = |stamp: u64| stamp >= since_ns;
         match self {
             Probe::Heartbeat => beat_seen,
@@ -288,8 +306,20 @@ impl Supervisor {
         }
         let mut last_tick = Instant::now();
         while !self.stop_requested() {
-            // A child's death ends the wait at once; so does a signal.
-            reap::wait_any(self.children.iter().filter_map(|c| c.pidfd.as_ref()), tick);
+            // A child's death ends the wait at once; so does a signal, and
+            // the first beat or sample of a child that is starting (its
+            // readiness is seen when it comes, not at the next tick).
+            let deaths = self
+                .children
+                .iter()
+                .filter_map(|c| c.pidfd.as_ref().map(|f| f.as_raw_fd()));
+            let starting = self.children.iter().enumerate().filter_map(|(i, c)| {
+                self.core.awaits_ready(i)?;
+                Some(shared::ipc::listener_fd(
+                    c.probe.listener().unwrap_or(&c.heartbeat),
+                ))
+            });
+            reap::wait_any(deaths.chain(starting), tick);
             if !self.mesh.running() {
                 if let Some(stop) = &self.stop {
                     stop.store(true, Ordering::SeqCst);
@@ -355,8 +385,10 @@ impl Supervisor {
                 .core
                 .on(now, Event::Exited(i, Exit::from_status(status)));
             self.act(actions);
-            return;
+            // On to the tick at once: a restart without back-off (the first
+            // after a stable run) is spawned now, not at the next tick.
         }
+        let m = &mut self.children[i];
         let ready = self
             .core
             .awaits_ready(i)

@@ -4,7 +4,7 @@
 //! next tick; where pidfd_open is refused (an old kernel, a seccomp filter)
 //! the tick alone finds it, as before, within 10 ms.
 
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::os::fd::{FromRawFd, OwnedFd, RawFd};
 use std::time::Duration;
 
 /// A pidfd of `pid`, or None where the kernel refuses one.
@@ -18,13 +18,14 @@ pub fn pidfd(pid: u32) -> Option<OwnedFd> {
     Some(unsafe { OwnedFd::from_raw_fd(fd) })
 }
 
-/// Wait up to `timeout` for any of `fds` to become readable (its process
-/// exited), or for a signal. Returns true when one did.
-pub fn wait_any<'a>(fds: impl IntoIterator<Item = &'a OwnedFd>, timeout: Duration) -> bool {
+/// Wait up to `timeout` for any of `fds` to become readable (a pidfd: its
+/// process exited; a listener: an event came), or for a signal. Returns true
+/// when one did.
+pub fn wait_any(fds: impl IntoIterator<Item = RawFd>, timeout: Duration) -> bool {
     let mut polled: Vec<libc::pollfd> = fds
         .into_iter()
         .map(|fd| libc::pollfd {
-            fd: fd.as_raw_fd(),
+            fd,
             events: libc::POLLIN,
             revents: 0,
         })
@@ -39,6 +40,7 @@ pub fn wait_any<'a>(fds: impl IntoIterator<Item = &'a OwnedFd>, timeout: Duratio
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::os::fd::AsRawFd;
     use std::time::Instant;
 
     #[test]
@@ -49,12 +51,12 @@ mod tests {
             .unwrap();
         let fd = pidfd(child.id()).expect("pidfd_open (Linux 5.3+)");
         assert!(
-            !wait_any([&fd], Duration::from_millis(20)),
+            !wait_any([fd.as_raw_fd()], Duration::from_millis(20)),
             "readable before the exit"
         );
         let t = Instant::now();
         assert!(
-            wait_any([&fd], Duration::from_secs(5)),
+            wait_any([fd.as_raw_fd()], Duration::from_secs(5)),
             "no wake at the exit"
         );
         assert!(t.elapsed() < Duration::from_secs(4), "woke at the timeout");
@@ -64,7 +66,7 @@ mod tests {
     #[test]
     fn with_no_child_the_wait_is_the_timeout() {
         let t = Instant::now();
-        assert!(!wait_any([], Duration::from_millis(30)));
+        assert!(!wait_any([] as [RawFd; 0], Duration::from_millis(30)));
         assert!(t.elapsed() >= Duration::from_millis(25));
     }
 }
