@@ -705,34 +705,57 @@ fn run_loop(
 ) -> anyhow::Result<()> {
     use shared::msg::{ActionMode, ActionStatus, source_kind};
     let mesh = Mesh::open("action", domain)?;
-    let pose_sub = mesh.subscriber(topics::POSE)?;
-    let scan_sub = mesh.subscriber(topics::SCAN)?;
-    let vehicle_sub = mesh.subscriber(topics::VEHICLE)?;
-    let command_sub = mesh.subscriber(topics::ACTION_COMMAND)?;
+    let deadline_ns = cfg.safety.command_deadline_ms.saturating_mul(1_000_000);
+    // The motor command port first: a restarted process commands from what
+    // its predecessor carried over (crate::carry) before it opens anything
+    // else, so the bridge's deadline does not run out meanwhile.
     let commands = mesh.publisher(topics::MOTOR_COMMAND)?;
-    let status = mesh.publisher(topics::ACTION_STATUS)?;
     let mut core = ActionCore::new(cfg)?;
     if let Some(goal) = fixed {
         core.command(goal)?;
     }
     let seen_saver = seen_saver(&mut core, cfg, domain);
     let mut seen_saved = shared::clock::now_ns();
-    // The predecessor's newest inputs, for the first step (crate::carry),
-    // and this process's own, written for a successor.
     let mut carried = Checkpoint::new(&cfg.mission.state_dir, domain, Carry::NAME);
     let mut pending = carried.load::<Carry>().unwrap_or_default();
     if fixed.is_some() {
         // A fixed goal is the command; a carried one is not.
         pending.command = None;
     }
+    let mut took = Commands::new(deadline_ns);
+    let last_step = std::cell::Cell::new(0u64);
     if pending != Carry::default() {
         tracing::info!(
             "carried over: {}",
             pending.describe(shared::clock::now_ns())
         );
+        if let Some(c) = pending.command {
+            took.take(&mut core, c)?;
+        }
+        // Order as in a step: odometry, the fix, the scan.
+        if let Some(v) = pending.vehicle {
+            core.on_vehicle(v);
+        }
+        if let Some(p) = pending.pose {
+            core.on_pose(p);
+        }
+        if let Some(s) = &pending.scan {
+            core.on_scan(s);
+        }
+        if took.running.seq != 0 && mesh.running() && !stop.load(Ordering::Relaxed) {
+            let now = shared::clock::now_ns();
+            last_step.set(now);
+            commands.publish(core.tick(now).0)?;
+        }
     }
+    // What this process took, written for a successor.
+    let mut carry = pending;
     let carry_saver = Background::start(carried, "action carry");
-    let mut carry = Carry::default();
+    let pose_sub = mesh.subscriber(topics::POSE)?;
+    let scan_sub = mesh.subscriber(topics::SCAN)?;
+    let vehicle_sub = mesh.subscriber(topics::VEHICLE)?;
+    let command_sub = mesh.subscriber(topics::ACTION_COMMAND)?;
+    let status = mesh.publisher(topics::ACTION_STATUS)?;
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| anyhow::anyhow!("waitset: {e:?}"))?;
@@ -744,94 +767,43 @@ fn run_loop(
         .attach_notification(pose_sub.listener())
         .map_err(|e| anyhow::anyhow!("waitset pose: {e:?}"))?;
     let mut error: Option<anyhow::Error> = None;
-    let (mut running, mut status_seq) = (shared::msg::ActionCommand::default(), 0u64);
-    let last_step = std::cell::Cell::new(0u64);
-    let deadline_ns = cfg.safety.command_deadline_ms.saturating_mul(1_000_000);
+    let mut status_seq = 0u64;
     let started_ns = shared::clock::now_ns();
     let hold_ns = (cfg.safety.command_refresh_ms + 50).saturating_mul(1_000_000);
-    // The last command refused (logged once, not again when republished).
-    let (mut refused_seq, mut refused) = (0u64, 0u64);
     let mut last_stop = (ProtectiveStop::None, 0u8);
     let now_ns_since = |t: u64| shared::clock::now_ns().saturating_sub(t);
     // One step: the newest command and samples in, a motor command and the
     // status out.
     let mut step = |pose_event: bool| -> anyhow::Result<()> {
-        let mut took = false;
+        let mut fresh = false;
         if fixed.is_none()
-            && let Some(c) = command_sub.latest()?.or(pending.command.take())
+            && let Some(c) = command_sub.latest()?
         {
             carry.command = Some(c);
-            took = true;
-            let now = shared::clock::now_ns();
-            if c.seq == running.seq && c.seq != 0 {
-                // A refresh: the same command, a later deadline.
-                if c.stamp_ns >= running.stamp_ns {
-                    running = c;
-                    core.set_command_deadline(Some(command_deadline(&c, deadline_ns, now)));
-                }
-            } else if c.seq != refused_seq {
-                // A command that cannot be run is refused, never a crash:
-                // the topic keeps it (history 1) for the next action
-                // process, so a crash would be a crash loop. The vehicle
-                // stands.
-                // The port refused non-finite goals, limits and fork
-                // heights (shared::validate); the core refuses a speed
-                // limit below v_min.
-                match goal_of(&c).and_then(|goal| core.command_with(&goal, limits_of(&c))) {
-                    Ok(()) => {
-                        tracing::info!(
-                            "action command {}: {:?}",
-                            c.seq,
-                            ActionMode::from_u8(c.mode)
-                        );
-                        core.set_command_deadline(Some(command_deadline(&c, deadline_ns, now)));
-                        running = c;
-                    }
-                    Err(e) => {
-                        refused_seq = c.seq;
-                        refused += 1;
-                        tracing::warn!(
-                            "action command {} refused ({refused} so far): {e:#}; standing",
-                            c.seq
-                        );
-                        core.command(&ActionGoal::Idle)?;
-                    }
-                }
-            }
+            fresh = true;
+            took.take(&mut core, c)?;
         }
         // Order: odometry, then the fix, then the scan (placed with the
         // freshest pose).
-        if let Some(v) = vehicle_sub.latest()?.or(pending.vehicle.take()) {
+        if let Some(v) = vehicle_sub.latest()? {
             core.on_vehicle(v);
             carry.vehicle = Some(v);
-            took = true;
+            fresh = true;
         }
-        if let Some(p) = pose_sub.latest()?.or(pending.pose.take()) {
+        if let Some(p) = pose_sub.latest()? {
             core.on_pose(p);
             if pose_event {
                 core.triggered_by(source_kind::POSE, shared::clock::now_ns());
             }
             carry.pose = Some(p);
-            took = true;
+            fresh = true;
         }
-        match scan_sub.latest()? {
-            Some(s) => {
-                core.on_scan(&s);
-                carry.scan = Some(Box::new(s));
-                took = true;
-            }
-            None => {
-                if let Some(s) = pending.scan.take() {
-                    core.on_scan(&s);
-                    carry.scan = Some(s);
-                    took = true;
-                }
-            }
+        if let Some(s) = scan_sub.latest()? {
+            core.on_scan(&s);
+            carry.scan = Some(Box::new(s));
+            fresh = true;
         }
-        // The predecessor's samples are for the first step only: later
-        // ones from the topics are newer.
-        pending = Carry::default();
-        if took {
+        if fresh {
             carry_saver.offer(carry.clone());
         }
         for s in [
@@ -850,8 +822,8 @@ fn run_loop(
         // that the bridge still drives on the predecessor's last command
         // (until its own deadline). Past the hold, Idle as before.
         if fixed.is_none()
-            && running.seq == 0
-            && refused == 0
+            && took.running.seq == 0
+            && took.refused == 0
             && now.saturating_sub(started_ns) < hold_ns
         {
             return Ok(());
@@ -882,12 +854,12 @@ fn run_loop(
         status.publish(ActionStatus {
             stamp_ns: now,
             seq: status_seq,
-            command_seq: running.seq,
-            step_id: running.step_id,
-            mode: running.mode,
+            command_seq: took.running.seq,
+            step_id: took.running.step_id,
+            mode: took.running.mode,
             reached: st.reached,
-            vp: st.reached && ActionMode::from_u8(running.mode) == ActionMode::Avoid,
-            fvp: st.reached && ActionMode::from_u8(running.mode) == ActionMode::Path,
+            vp: st.reached && ActionMode::from_u8(took.running.mode) == ActionMode::Avoid,
+            fvp: st.reached && ActionMode::from_u8(took.running.mode) == ActionMode::Path,
             ob: st.ob,
             blocked: st.blocked,
             stale_pose: st.stale_pose,
@@ -900,12 +872,9 @@ fn run_loop(
         })?;
         Ok(())
     };
-    // The first step at once, on what the topics hold and what the
-    // predecessor carried over (its newest samples, the command it was
-    // running: crate::carry): a restarted process commands again within its
-    // start-up, not a period or a pose later, so the bridge's command
-    // deadline does not run out. The inputs' deadlines judge those samples
-    // as any other.
+    // The first step from the topics at once, on what they hold (a
+    // restarted process has commanded already, from what its predecessor
+    // carried over, before it opened them); then steps on poses and ticks.
     if mesh.running() && !stop.load(Ordering::Relaxed) {
         step(false)?;
     }
@@ -951,6 +920,68 @@ fn run_loop(
 
 /// How often the seen map is written for a successor.
 const SEEN_SAVE_NS: u64 = 2_000_000_000;
+
+/// The sequencer's commands as the action process took them: the one
+/// running, and the last one refused (logged once, not again when
+/// republished).
+struct Commands {
+    running: shared::msg::ActionCommand,
+    refused_seq: u64,
+    refused: u64,
+    deadline_ns: u64,
+}
+
+impl Commands {
+    fn new(deadline_ns: u64) -> Self {
+        Self {
+            running: shared::msg::ActionCommand::default(),
+            refused_seq: 0,
+            refused: 0,
+            deadline_ns,
+        }
+    }
+
+    /// A command from the topic (or carried over): a refresh of the running
+    /// one moves its deadline on; a new one replaces it, or is refused.
+    fn take(&mut self, core: &mut ActionCore, c: shared::msg::ActionCommand) -> anyhow::Result<()> {
+        let now = shared::clock::now_ns();
+        if c.seq == self.running.seq && c.seq != 0 {
+            // A refresh: the same command, a later deadline.
+            if c.stamp_ns >= self.running.stamp_ns {
+                self.running = c;
+                core.set_command_deadline(Some(command_deadline(&c, self.deadline_ns, now)));
+            }
+        } else if c.seq != self.refused_seq {
+            // A command that cannot be run is refused, never a crash: the
+            // topic keeps it (history 1) for the next action process, so a
+            // crash would be a crash loop. The vehicle stands. The port
+            // refused non-finite goals, limits and fork heights
+            // (shared::validate); the core refuses a speed limit below v_min.
+            match goal_of(&c).and_then(|goal| core.command_with(&goal, limits_of(&c))) {
+                Ok(()) => {
+                    tracing::info!(
+                        "action command {}: {:?}",
+                        c.seq,
+                        shared::msg::ActionMode::from_u8(c.mode)
+                    );
+                    core.set_command_deadline(Some(command_deadline(&c, self.deadline_ns, now)));
+                    self.running = c;
+                }
+                Err(e) => {
+                    self.refused_seq = c.seq;
+                    self.refused += 1;
+                    tracing::warn!(
+                        "action command {} refused ({} so far): {e:#}; standing",
+                        c.seq,
+                        self.refused
+                    );
+                    core.command(&ActionGoal::Idle)?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
 
 /// Loads a predecessor's seen map into `core` and starts the writer of this
 /// process's: a restarted action process still knows the way behind.
