@@ -19,8 +19,12 @@ use std::time::{Duration, Instant};
 
 #[test]
 fn a_goal_is_reached_on_the_mesh_and_a_stale_pose_stops_the_vehicle() {
-    let cfg = common::config();
+    let mut cfg = common::config();
     let prefix = format!("fmtest_action_{}_", std::process::id());
+    // The action's checkpoints (seen map, carried inputs) in a folder of
+    // the test's own, removed at the end.
+    let state = std::env::temp_dir().join(format!("{prefix}state"));
+    cfg.mission.state_dir = state.clone();
     let domain = Domain {
         prefix: prefix.clone(),
     };
@@ -165,6 +169,7 @@ fn a_goal_is_reached_on_the_mesh_and_a_stale_pose_stops_the_vehicle() {
     let result = action.join().expect("action thread");
     drop((poses, vehicle_pub, scans, commands, mesh));
     remove_domain_files(&prefix);
+    let _ = std::fs::remove_dir_all(&state);
     result.expect("action loop");
     assert!(last_cmd_stamp > 0, "no motor command arrived");
     let (e_pos, e_head) = reached_error.expect("the goal was not reached on the mesh within 60 s");
