@@ -86,8 +86,10 @@ mod tests {
 
     #[test]
     fn a_carry_round_trips_and_a_broken_one_is_refused() {
-        let mut scan = Scan::default();
-        scan.stamp_ns = 7;
+        let mut scan = Scan {
+            stamp_ns: 7,
+            ..Default::default()
+        };
         scan.ranges_mm[681] = 4095;
         let carry = Carry {
             command: Some(ActionCommand {
