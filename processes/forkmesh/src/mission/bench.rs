@@ -401,13 +401,15 @@ mod tests {
     fn bridge_cycles_are_taken_within_each_run_and_trips_are_rising_edges() {
         const MS: u64 = 1_000_000;
         let run1: Vec<(u64, bool)> = (0..101).map(|i| (i * 20 * MS, false)).collect();
-        // A second run much later, with one late read and one trip.
+        // A second run much later, with one late read (the reads after it
+        // keep the period from it) and one trip over two reads.
         let mut run2: Vec<(u64, bool)> = (0..10)
             .map(|i| (10_000 * MS + i * 20 * MS, false))
             .collect();
-        run2[5].0 += 30 * MS;
-        for r in &mut run2[6..8] {
+        for r in &mut run2[5..] {
             r.0 += 30 * MS;
+        }
+        for r in &mut run2[6..8] {
             r.1 = true;
         }
         let c = BridgeCycles::of(&[run1, run2]);
