@@ -340,6 +340,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
         };
         let (status, run_reads) = watch_bridge(&mut up, &domain)?;
         reads.push(run_reads);
+        // The mesh left its domain's files while the bench's observer was
+        // still a node of it; that node is gone now.
+        shared::ipc::clean_domain(&domain);
         let _ = std::fs::remove_dir_all(&devices);
         let summary = read_summary(&file)
             .with_context(|| format!("run {k} (exit {status}) left no summary"))?;
