@@ -30,7 +30,7 @@ pub struct Carry {
     pub command: Option<ActionCommand>,
     pub vehicle: Option<VehicleState>,
     pub pose: Option<Pose>,
-    pub scan: Option<Box<Scan>>,
+    pub scan: Option<Scan>,
 }
 
 impl Carry {
@@ -75,7 +75,7 @@ impl Consistent for Carry {
         valid("command", self.command.as_ref())?;
         valid("vehicle", self.vehicle.as_ref())?;
         valid("pose", self.pose.as_ref())?;
-        valid("scan", self.scan.as_deref())
+        valid("scan", self.scan.as_ref())
     }
 }
 
@@ -110,7 +110,7 @@ mod tests {
                 valid: true,
                 ..Default::default()
             }),
-            scan: Some(Box::new(scan)),
+            scan: Some(scan),
         };
         let bytes = encode(&carry).unwrap();
         // Compared as bytes: the command's fork set-point is NaN (hold).

@@ -800,7 +800,7 @@ fn run_loop(
         }
         if let Some(s) = scan_sub.latest()? {
             core.on_scan(&s);
-            carry.scan = Some(Box::new(s));
+            carry.scan = Some(s);
             fresh = true;
         }
         if fresh {

@@ -441,13 +441,7 @@ mod tests {
     fn cfg() -> SupervisorConfig {
         SupervisorConfig {
             intensity: 100,
-            period_s: 10.0,
-            backoff_initial_ms: 100,
-            backoff_max_ms: 1000,
-            stable_after_s: 5.0,
-            ready_timeout_ms: 1000,
-            realtime_priority: None,
-            log_dir: "logs".into(),
+            ..crate::policy::tests::cfg()
         }
     }
 

@@ -100,10 +100,11 @@ impl Intensity {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn cfg() -> SupervisorConfig {
+    /// The supervisor settings the unit tests start from (lifecycle.rs's too).
+    pub(crate) fn cfg() -> SupervisorConfig {
         SupervisorConfig {
             intensity: 3,
             period_s: 10.0,
