@@ -151,20 +151,7 @@ fn tasks_from_the_command_line_are_checked_run_and_cancelled() {
     t.spawn_args("up", &["up", "--sim"]);
     let obs = t.observer();
     let states = obs.subscriber(topics::SEQUENCER_STATE).unwrap();
-    let run = |args: &[&str]| {
-        let out = t
-            .command(args, "task")
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .output()
-            .unwrap();
-        let text = format!(
-            "{}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        (out.status.success(), text)
-    };
+    let run = |args: &[&str]| t.output(args, "task");
     // The deliberative layer answers once the mesh is up.
     let deadline = Instant::now() + Duration::from_secs(60);
     let (ok, text) = loop {
@@ -265,4 +252,63 @@ fn of_two_pallets_side_by_side_the_task_s_own_tag_is_engaged() {
     );
     assert_eq!(tr.collisions, 0, "{tr:?}");
     assert_eq!(engaged, Some(1), "one engagement, no miss\n{}", t.logs());
+}
+
+/// A wall across the whole open end of the warehouse, 0.55 m ahead of the
+/// tines as the truck sets off, for 3 s (people walking across): collision
+/// avoidance finds no way round and says blocked, and the sequencer waits
+/// (`mission.blocked_hold_s`, 5 s) instead of replanning at once; the truck
+/// stands, then goes on to the pick-up with no replan. With the hold at 0
+/// (TO on the first blocked report, as before) this test failed: 17 replans
+/// in those 3 s.
+#[test]
+fn people_crossing_the_way_are_waited_for_not_replanned_round() {
+    let mut t = TestMesh::new("mission_crossing");
+    let short = t.short_mission();
+    let mut mission = std::fs::read_to_string(&short).unwrap();
+    mission.push_str(
+        "\n[[event]]\nkind = \"wall\"\nname = \"people crossing\"\n\
+         at_s = 2.0\npoints = [[22.9, 0.0], [22.9, 18.0]]\nfor_s = 3.0\n",
+    );
+    std::fs::write(&short, mission).unwrap();
+    let obs = t.observer();
+    let truth = obs.subscriber(topics::SIM_TRUTH).unwrap();
+    let states = obs.subscriber(topics::SEQUENCER_STATE).unwrap();
+    t.start_mission(&short);
+    let (mut seen, mut stood_since, mut stood_s) = (Vec::new(), None, 0.0f64);
+    let measuring = harness::wait_until(Duration::from_secs(240), || {
+        if let Some(tr) = truth.latest().unwrap() {
+            let avoiding = seen.last() == Some(&SeqState::CollisionAvoidance);
+            if avoiding && tr.v_mps.abs() < 0.01 {
+                let since = *stood_since.get_or_insert(tr.stamp_ns);
+                stood_s = stood_s.max(tr.stamp_ns.saturating_sub(since) as f64 * 1e-9);
+            } else {
+                stood_since = None;
+            }
+        }
+        let mut found = None;
+        for s in states.drain().unwrap() {
+            let state = SeqState::from_u8(s.state);
+            if seen.last() != Some(&state) {
+                seen.push(state);
+            }
+            if state == SeqState::Measuring {
+                found = Some(s);
+            }
+        }
+        found
+    });
+    t.signal("up", libc::SIGINT);
+    let _ = t.wait_exit("up", Duration::from_secs(30));
+    let s = measuring.unwrap_or_else(|| panic!("never measured: {seen:?}\n{}", t.logs()));
+    assert!(
+        seen.contains(&SeqState::CollisionAvoidance),
+        "the wall was never avoided: {seen:?}"
+    );
+    assert_eq!(s.replan_requests, 0, "{seen:?}\n{}", t.logs());
+    assert!(!seen.contains(&SeqState::Failed), "{seen:?}\n{}", t.logs());
+    assert!(
+        stood_s > 1.0,
+        "the truck stood {stood_s:.2} s in collision avoidance: {seen:?}"
+    );
 }

@@ -95,6 +95,13 @@ pub struct Sequencer {
     waiting_replan: bool,
     /// Path tracking runs a reversed leg to `via_index`.
     reversing: bool,
+    /// ... that ends short of it (REVERSE_MAX_M).
+    reverse_short: bool,
+    /// The running path command stops at this via point: the way on from
+    /// it turns behind (see [`Sequencer::path_from_here`]).
+    path_end: Option<usize>,
+    /// Collision avoidance has reported blocked since this time.
+    blocked_since: Option<u64>,
     /// Backing out after TO, since this time.
     backing_out: Option<u64>,
     replan_requests: u32,
@@ -169,6 +176,15 @@ const RESUME_SEQ_GAP: u64 = 1000;
 /// A via point more than this off the heading is behind: turn to it first.
 const BEHIND_RAD: f64 = 1.75;
 
+/// A via point closer than this to the vehicle is not turned to.
+const NEAR_M: f64 = 0.5;
+
+/// A reversed leg (blind: the laser looks ahead) is at most this long;
+/// then the turn on the spot is tried again. The cross-dock mission once
+/// reversed 18 m toward a replanned route's first via point, and stood
+/// where its rear protection refused a way behind it had not seen.
+const REVERSE_MAX_M: f64 = 3.0;
+
 /// A back-out that has not ended by then is given up (the route goes on).
 const BACKOUT_TIMEOUT_S: f64 = 15.0;
 
@@ -225,7 +241,10 @@ impl Sequencer {
             engage_goal: None,
             waiting_replan: false,
             backing_out: None,
+            blocked_since: None,
             reversing: false,
+            reverse_short: false,
+            path_end: None,
             replan_requests: 0,
             failed: (NOT_A_NODE, NOT_A_NODE),
             tasks_completed: 0,
@@ -519,6 +538,7 @@ impl Sequencer {
             };
             self.via_index = self.first_via();
             self.reversing = false;
+            self.path_end = None;
             self.step_started_ns = now_ns;
             if self
                 .current
@@ -903,7 +923,7 @@ impl Sequencer {
         let pose = self.last_pose?;
         let (x, y) = Self::via(step, self.via_index);
         let heading = (y - pose.y).atan2(x - pose.x);
-        let far = (x - pose.x).hypot(y - pose.y) > 0.5;
+        let far = (x - pose.x).hypot(y - pose.y) > NEAR_M;
         (step.direction == direction::FORWARD
             && far
             && wrap(heading - pose.theta).abs() > BEHIND_RAD)
@@ -913,6 +933,7 @@ impl Sequencer {
     /// Into path tracking: turn first if the next via point is behind.
     fn follow(&mut self, now_ns: u64, step: &PlanStep, cause: String) {
         self.reversing = false;
+        self.path_end = None;
         match self.behind(step) {
             Some(heading) => {
                 // The forward laws cannot turn toward a point behind.
@@ -930,14 +951,25 @@ impl Sequencer {
     }
 
     /// No room to turn: back to the next via point on a reversed leg (the
-    /// way is usually the one just driven; the laser does not see behind).
+    /// way is usually the one just driven; the laser does not see behind),
+    /// at most [`REVERSE_MAX_M`] of it: then the turn is tried again, from
+    /// where what was in its sweep may no longer be.
     fn reverse_leg(&mut self, now_ns: u64, step: &PlanStep) {
         let Some(pose) = self.last_pose else {
             return;
         };
         let (x, y) = Self::via(step, self.via_index);
+        let d = (x - pose.x).hypot(y - pose.y);
+        self.reverse_short = d > REVERSE_MAX_M;
+        let (x, y) = if self.reverse_short {
+            let k = REVERSE_MAX_M / d;
+            (pose.x + k * (x - pose.x), pose.y + k * (y - pose.y))
+        } else {
+            (x, y)
+        };
         self.path_base = self.via_index;
         self.reversing = true;
+        self.path_end = None;
         // No speed limit of its own: the action process drives a reversed
         // leg at the rear protection's cap.
         self.issue(now_ns, ActionMode::Path, |c| {
@@ -946,20 +978,42 @@ impl Sequencer {
             (c.via_x_m[0], c.via_y_m[0]) = (pose.x, pose.y);
             (c.via_x_m[1], c.via_y_m[1]) = (x, y);
         });
+        let how = if self.reverse_short {
+            format!("{REVERSE_MAX_M} m toward")
+        } else {
+            "to".into()
+        };
         self.go(
             SeqState::PathTracking,
-            format!("no room to turn: reversing to via point {}", self.via_index),
+            format!(
+                "no room to turn: reversing {how} via point {}",
+                self.via_index
+            ),
         );
     }
 
-    /// Path tracking from the vehicle through the via points still ahead.
+    /// Path tracking from the vehicle through the via points still ahead,
+    /// up to the first corner that turns behind (more than [`BEHIND_RAD`]
+    /// off the leg that leads to it). The forward laws cannot take such a
+    /// corner where its legs are too short to round it: the goal stops at
+    /// the corner while the truck circles it at full lock (the cross-dock
+    /// mission orbited a via point 1.3 m ahead whose next leg turned
+    /// 130 deg, until the step timed out). The path then ends at that via
+    /// point, and its end is VP: the truck turns there to face the rest.
     fn path_from_here(&mut self, now_ns: u64, step: &PlanStep) {
         let Some(pose) = self.last_pose else {
             return;
         };
         let base = self.via_index.min(Self::last_via(step));
         self.path_base = base;
-        let n = (Self::via_count(step) - base).min(MAX_VIA_POINTS - 1);
+        let mut n = (Self::via_count(step) - base).min(MAX_VIA_POINTS - 1);
+        self.path_end = None;
+        if step.direction == direction::FORWARD
+            && let Some(k) = Self::corner_behind(step, pose, base, n)
+        {
+            n = k + 1;
+            self.path_end = Some(base + k);
+        }
         self.issue(now_ns, ActionMode::Path, |c| {
             c.direction = step.direction;
             c.via_count = (n + 1) as u16;
@@ -970,6 +1024,34 @@ impl Sequencer {
                 c.via_y_m[k + 1] = step.via_y_m[base + k];
             }
         });
+    }
+
+    /// The first of the `n` via points from `base` at which the way turns
+    /// behind (its offset from `base`), for a path that starts at `pose`.
+    /// A first leg shorter than [`NEAR_M`] has the pose's heading and is
+    /// not split: a path that short would end before it began.
+    fn corner_behind(step: &PlanStep, pose: Pose2, base: usize, n: usize) -> Option<usize> {
+        let mut from = (pose.x, pose.y);
+        let mut first = true;
+        for k in 0..n.saturating_sub(1) {
+            let a = Self::via(step, base + k);
+            let b = Self::via(step, base + k + 1);
+            let short = (a.0 - from.0).hypot(a.1 - from.1) < NEAR_M;
+            let h_in = if short && first {
+                pose.theta
+            } else {
+                (a.1 - from.1).atan2(a.0 - from.0)
+            };
+            let h_out = (b.1 - a.1).atan2(b.0 - a.0);
+            if !(short && first) && wrap(h_out - h_in).abs() > BEHIND_RAD {
+                return Some(k);
+            }
+            if !short {
+                from = a;
+                first = false;
+            }
+        }
+        None
     }
 
     fn avoid_to_next(&mut self, now_ns: u64, step: &PlanStep) {
@@ -1006,6 +1088,12 @@ impl Sequencer {
             SeqState::PathTracking if self.reversing => {
                 // A reversed leg to one via point: its end is VP (or FVP).
                 let Some(s) = st else { return };
+                if s.fvp && self.reverse_short {
+                    // Short of the via point: try the turn again from here.
+                    self.reversing = false;
+                    self.follow(now, step, format!("reversed {REVERSE_MAX_M} m"));
+                    return;
+                }
                 if s.fvp {
                     self.reversing = false;
                     e.fvp = self.via_index >= last;
@@ -1017,6 +1105,42 @@ impl Sequencer {
                         self.follow(now, step, cause);
                         return;
                     }
+                }
+            }
+            SeqState::PathTracking if self.path_end.is_some() && st.is_some_and(|s| s.fvp) => {
+                // The path stopped at a corner that turns behind: VP.
+                let end = self.path_end.take().unwrap_or(self.via_index);
+                self.via_index = (end + 1).min(last);
+                e.vp = true;
+                self.events = e;
+                let cause = format!("VP 1 (stopped at via point {end}: the way on turns behind)");
+                self.follow(now, step, cause);
+                return;
+            }
+            SeqState::PathTracking if !self.reversing && st.is_some_and(|s| s.blocked) => {
+                // Path tracking stalled: the truck circled a goal it cannot
+                // reach ahead. Turn on the spot to the next via point (past
+                // one it stands on); at the last, configuration control.
+                let Some(pose) = self.last_pose else { return };
+                let (x, y) = Self::via(step, self.via_index);
+                let near = (x - pose.x).hypot(y - pose.y) <= NEAR_M;
+                if near && self.via_index >= last {
+                    e.fvp = true;
+                } else {
+                    if near {
+                        self.via_index += 1;
+                    }
+                    let (x, y) = Self::via(step, self.via_index);
+                    let heading = (y - pose.y).atan2(x - pose.x);
+                    self.issue(now, ActionMode::Turn, |c| c.goal_theta_rad = heading);
+                    self.go(
+                        SeqState::Turning,
+                        format!(
+                            "path tracking made no progress: turning to via point {}",
+                            self.via_index
+                        ),
+                    );
+                    return;
                 }
             }
             SeqState::PathTracking => {
@@ -1032,11 +1156,17 @@ impl Sequencer {
                 let reached = st.is_some_and(|s| s.vp);
                 e.fvp = reached && self.via_index >= last;
                 e.vp = reached && !e.fvp;
-                // TO: the timer ran out, or the descent stalled in a local
-                // minimum of (16) first (the action says so).
+                // TO: the timer ran out, or the action has found no way
+                // round (or its descent stalled) for blocked_hold_s: what
+                // blocks may be walking across.
+                let blocked = st.is_some_and(|s| s.blocked);
+                self.blocked_since = blocked.then(|| self.blocked_since.unwrap_or(now));
+                let held = self
+                    .blocked_since
+                    .is_some_and(|t| now.saturating_sub(t) as f64 * 1e-9 >= self.p.blocked_hold_s);
                 e.to = now.saturating_sub(self.avoid_started_ns) as f64 * 1e-9
                     > self.p.avoid_timeout_s
-                    || st.is_some_and(|s| s.blocked);
+                    || held;
             }
             SeqState::ConfigurationControl => {
                 if st.is_some_and(|s| s.reached) {
@@ -1074,6 +1204,9 @@ impl Sequencer {
                 }
                 if fx.start_timer || from != next {
                     self.avoid_started_ns = now;
+                }
+                if from != next || fx.next_via_point {
+                    self.blocked_since = None;
                 }
                 self.go(next, cause);
             }
@@ -1244,6 +1377,7 @@ mod tests {
         pallet: Option<Pallet>,
         operator: Option<OperatorCommand>,
         stale: u8,
+        pose: Pose2,
     }
 
     impl Run {
@@ -1257,6 +1391,7 @@ mod tests {
                 pallet: None,
                 operator: None,
                 stale: 0,
+                pose: Pose2::new(1.0, 0.0, 0.0),
             }
         }
 
@@ -1268,7 +1403,7 @@ mod tests {
                 plan: Some(&self.plan),
                 action: st.as_ref(),
                 vehicle: Some(&self.vehicle),
-                pose: Some(Pose2::new(1.0, 0.0, 0.0)),
+                pose: Some(self.pose),
                 pallet: self.pallet.as_ref(),
                 operator: self.operator.as_ref(),
                 safe_stop: None,
@@ -1333,16 +1468,38 @@ mod tests {
         assert_eq!(r.sq.message(0, 0).tasks_completed, 1);
     }
 
+    /// No way round (the action's blocked) is TO only once it has lasted
+    /// blocked_hold_s (5 s, 100 ticks here): one that clears before (a
+    /// person walking across) is waited out, and its time starts again.
+    #[test]
+    fn a_blocked_way_is_waited_for_before_it_is_a_timeout() {
+        let mut r = avoiding();
+        let blocked = |s: &mut ActionStatus| {
+            s.ob = true;
+            s.blocked = true;
+        };
+        for _ in 0..95 {
+            r.answer(blocked);
+        }
+        r.answer(|s| s.ob = true);
+        for _ in 0..95 {
+            r.answer(blocked);
+        }
+        assert_eq!(
+            r.sq.state(),
+            SeqState::CollisionAvoidance,
+            "95 ticks blocked, twice"
+        );
+        for _ in 0..6 {
+            r.answer(blocked);
+        }
+        assert_eq!(r.sq.state(), SeqState::Planning, "{}", r.sq.reason);
+        assert!(r.sq.message(0, 0).to);
+    }
+
     #[test]
     fn a_timeout_in_collision_avoidance_asks_for_a_replan_without_the_edge() {
-        let mut r = Run::new(plan(1, 1, &[straight()]));
-        r.tick(None);
-        r.tick(None);
-        r.answer(|s| {
-            s.next_via = 2;
-            s.ob = true;
-        });
-        assert_eq!(r.sq.state(), SeqState::CollisionAvoidance);
+        let mut r = avoiding();
         for _ in 0..190 {
             r.answer(|s| s.ob = true);
         }
@@ -1639,14 +1796,97 @@ mod tests {
             (r.mode(), r.cmd.direction),
             (ActionMode::Path, direction::BACKWARD)
         );
-        assert_eq!((r.cmd.via_count, r.cmd.via_x_m[1]), (2, -4.0));
+        // 3 m of the 5 (REVERSE_MAX_M), then the turn is tried again.
+        assert_eq!((r.cmd.via_count, r.cmd.via_x_m[1]), (2, -2.0));
+        r.pose = Pose2::new(-2.0, 0.0, 0.0);
+        r.answer(|s| s.fvp = true);
+        assert_eq!(r.sq.state(), SeqState::Turning, "{}", r.sq.reason);
+        r.answer(|s| s.blocked = true);
+        assert_eq!(
+            (r.cmd.direction, r.cmd.via_x_m[1]),
+            (direction::BACKWARD, -4.0)
+        );
         // The reversed leg's end is VP: the next via point is not behind
         // (84 deg off from where the vehicle stands in this test), so path
         // tracking goes on forward.
+        r.pose = Pose2::new(1.0, 0.0, 0.0);
         r.answer(|s| s.fvp = true);
         assert_eq!(r.sq.state(), SeqState::PathTracking);
         assert_eq!(r.cmd.direction, direction::FORWARD);
         assert_eq!((r.cmd.via_count, r.cmd.via_y_m[1]), (2, 5.0));
+    }
+
+    /// The straight plan in collision avoidance toward its second via
+    /// point (OB seen in path tracking).
+    fn avoiding() -> Run {
+        let mut r = Run::new(plan(1, 1, &[straight()]));
+        r.tick(None);
+        r.tick(None);
+        r.answer(|s| {
+            s.next_via = 2;
+            s.ob = true;
+        });
+        assert_eq!(r.sq.state(), SeqState::CollisionAvoidance);
+        r
+    }
+
+    fn corner_step() -> PlanStep {
+        travel(
+            &[
+                (None, 1.0, 0.0),
+                (Some(0), 3.0, 0.0),
+                (Some(1), 1.5, 1.0),
+                (Some(2), 1.5, 4.0),
+            ],
+            (1.5, 4.0, 1.57),
+        )
+    }
+
+    #[test]
+    fn a_corner_that_turns_behind_ends_the_path_and_is_turned_at() {
+        // From (1, 0) heading east: 2 m on to (3, 0), then back north-west
+        // to (1.5, 1), 146 deg off that leg, then on to (1.5, 4).
+        let mut r = Run::new(plan(1, 1, &[corner_step()]));
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        assert_eq!(r.mode(), ActionMode::Path);
+        assert_eq!(
+            (r.cmd.via_count, r.cmd.via_x_m[1], r.cmd.via_y_m[1]),
+            (2, 3.0, 0.0),
+            "the path stops at the corner"
+        );
+        // At the corner, facing east: the rest is behind, turn to it.
+        r.pose = Pose2::new(3.0, 0.0, 0.0);
+        r.answer(|s| s.fvp = true);
+        assert_eq!(r.sq.state(), SeqState::Turning, "{}", r.sq.reason);
+        assert_eq!(r.mode(), ActionMode::Turn);
+        let to_next = (1.0f64).atan2(-1.5);
+        assert!((r.cmd.goal_theta_rad - to_next).abs() < 1e-9);
+        // Turned: the rest of the way (a 65 deg corner at (1.5, 1)) in one path.
+        r.pose = Pose2::new(3.0, 0.0, to_next);
+        r.answer(|s| s.reached = true);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        assert_eq!(
+            (r.cmd.via_count, r.cmd.via_x_m[1], r.cmd.via_y_m[2]),
+            (3, 1.5, 4.0)
+        );
+        // Had it circled instead (the action's stall), it would turn to
+        // the via point ahead where it is.
+        let mut r = Run::new(plan(1, 1, &[corner_step()]));
+        r.tick(None);
+        r.pose = Pose2::new(2.5, 0.5, 2.0);
+        r.answer(|s| s.blocked = true);
+        assert_eq!(r.sq.state(), SeqState::Turning, "{}", r.sq.reason);
+        let to_corner = (-0.5f64).atan2(0.5);
+        assert!((r.cmd.goal_theta_rad - to_corner).abs() < 1e-9);
+        // A turn of 90 deg or less is not split.
+        let square = travel(
+            &[(None, 1.0, 0.0), (Some(0), 3.0, 0.0), (Some(1), 3.0, 3.0)],
+            (3.0, 3.0, 1.57),
+        );
+        let mut r = Run::new(plan(1, 1, &[square]));
+        r.tick(None);
+        assert_eq!((r.mode(), r.cmd.via_count), (ActionMode::Path, 3));
     }
 
     #[test]

@@ -189,6 +189,11 @@ pub struct MissionParams {
     /// The collision-avoidance timer of Figure 7 (TO); the action's report
     /// of a stalled descent fires TO before it.
     pub avoid_timeout_s: f64,
+    /// The action's blocked report (no way round in what it knows, or a
+    /// stalled descent) fires TO once it has lasted this long: a person
+    /// crossing the way is waited for, a dead end still costs seconds, not
+    /// the whole timer. 0: TO on the first report.
+    pub blocked_hold_s: f64,
     /// After TO the vehicle may back out this far (straight, slowly) before
     /// the replanned route (default 0: the route's first leg is reversed
     /// instead when a turn is not clear, see the sequencer).
@@ -217,6 +222,7 @@ impl Default for MissionParams {
             fork_tolerance_m: 0.006,
             v_dock_mps: 0.4,
             avoid_timeout_s: 60.0,
+            blocked_hold_s: 5.0,
             backout_m: 0.0,
             step_timeout_s: 180.0,
             engage_retries: 2,
@@ -256,6 +262,11 @@ impl MissionParams {
                 "mission.avoid_timeout_s",
                 self.avoid_timeout_s,
                 Positive(DAY_S),
+            ),
+            (
+                "mission.blocked_hold_s",
+                self.blocked_hold_s,
+                NonNegative(DAY_S),
             ),
             ("mission.backout_m", self.backout_m, NonNegative(50.0)),
             (

@@ -391,6 +391,28 @@ pub(crate) mod testutil {
         ControlParams::from_config(&vehicle_config()).expect("control params")
     }
 
+    /// The kinematic model (1)-(3) stepped by Euler in 1 ms steps for
+    /// `ms` milliseconds (the laws' closed-loop tests).
+    pub fn drive_model(
+        pose: Pose2,
+        v_mps: f64,
+        steer_rad: f64,
+        wheelbase_m: f64,
+        ms: u32,
+    ) -> Pose2 {
+        let mut pose = pose;
+        for _ in 0..ms {
+            let (dx, dy, dth) =
+                shared::model::kinematics(pose.theta, v_mps, steer_rad, wheelbase_m);
+            pose = Pose2::new(
+                pose.x + dx * 1e-3,
+                pose.y + dy * 1e-3,
+                pose.theta + dth * 1e-3,
+            );
+        }
+        pose
+    }
+
     pub fn vehicle_config() -> VehicleConfig {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");

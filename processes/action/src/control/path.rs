@@ -169,7 +169,19 @@ pub struct PathOutput {
     /// Distance to the via points' polyline (not to the rounded route).
     pub cross_track_m: f64,
     pub invalid_input: bool,
+    /// The wheel has driven [`STALL_TRAVEL_M`] while the vehicle's
+    /// projection on the route gained less than [`STALL_PROGRESS_M`]: the
+    /// truck circles a goal it cannot reach ahead (reported as blocked).
+    pub stalled: bool,
 }
+
+/// A stall is this much wheel travel ...
+pub const STALL_TRAVEL_M: f64 = 8.0;
+/// ... with less progress along the route than this. At full lock the
+/// rear wheel runs on a circle of l / sin(delta_max) (1.25 m for the
+/// paper's truck), so one whole turn round is 7.8 m; the sharpest corner a
+/// route keeps costs a quarter of that.
+pub const STALL_PROGRESS_M: f64 = 0.5;
 
 /// The goal leads the vehicle's projection on the route by this at least ...
 pub const LEAD_MIN_M: f64 = 0.4;
@@ -199,6 +211,10 @@ pub struct PathTracker {
     done: bool,
     next_via: usize,
     limiter: Limiter,
+    /// The furthest projection so far, and the wheel travel since the
+    /// projection last gained STALL_PROGRESS_M.
+    progress_s: f64,
+    travel_m: f64,
 }
 
 impl PathTracker {
@@ -212,6 +228,8 @@ impl PathTracker {
             done: false,
             next_via: 1,
             limiter: Limiter::new(),
+            progress_s: 0.0,
+            travel_m: 0.0,
         }
     }
 
@@ -316,6 +334,7 @@ impl PathTracker {
                 done: self.done,
                 cross_track_m: f64::NAN,
                 invalid_input: true,
+                stalled: false,
             };
         }
         let (s_poly, cross) = self.path.project(pose.x, pose.y);
@@ -329,6 +348,14 @@ impl PathTracker {
         };
         let (s_v, _) = route.project_within(pose.x, pose.y, lo, hi);
         self.s_vehicle = s_v;
+        // What was sent last moved the wheel (a protective stop's zero
+        // included: the limiter is reset to what went out).
+        self.travel_m += self.limiter.previous().v_mps.abs() * dt;
+        if !started || s_v >= self.progress_s + STALL_PROGRESS_M {
+            self.progress_s = s_v;
+            self.travel_m = 0.0;
+        }
+        let stalled = !self.done && self.travel_m > STALL_TRAVEL_M;
         let last = self.path.points().len() - 1;
         while self.next_via < last {
             let (vx, vy) = self.path.points()[self.next_via];
@@ -402,6 +429,7 @@ impl PathTracker {
             done: self.done,
             cross_track_m: cross,
             invalid_input: false,
+            stalled,
         }
     }
 }
@@ -466,7 +494,7 @@ pub fn time_scale(c: Command, u: f64, wheel: f64, v_max: f64) -> Command {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::testutil::params;
+    use crate::control::testutil::{drive_model, params};
 
     #[test]
     fn polyline_geometry() {
@@ -498,12 +526,32 @@ mod tests {
         assert!(o.command.is_finite());
     }
 
-    /// Kinematics (1)-(3) with the wheel at steer_rate_max: a right angle
-    /// and a U-turn of 3 m are driven within 0.15 m of the via points'
-    /// polyline, at the profile's speed.
+    /// Drives the tracker on kinematics (1)-(3) with the wheel at
+    /// steer_rate_max from `pose`, until `stop` says so or 4000 steps; the
+    /// last pose and the number of steps.
+    fn drive(
+        t: &mut PathTracker,
+        mut pose: Pose2,
+        mut stop: impl FnMut(&PathOutput, Pose2) -> bool,
+    ) -> (Pose2, usize) {
+        let p = params();
+        let mut steer = 0.0;
+        for n in 0..4000 {
+            let o = t.step(&p, pose, Some(steer), p.period_s);
+            if stop(&o, pose) {
+                return (pose, n);
+            }
+            let ds = p.steer_rate_max_radps * p.period_s;
+            steer += (o.command.steer_rad - steer).clamp(-ds, ds);
+            pose = drive_model(pose, o.command.v_mps, steer, p.wheelbase_m, 50);
+        }
+        (pose, 4000)
+    }
+
+    /// A right angle and a U-turn of 3 m are driven within 0.15 m of the via
+    /// points' polyline, at the profile's speed, and never seen as a stall.
     #[test]
     fn corners_are_taken_at_speed_within_the_cut() {
-        use shared::model::kinematics;
         let p = params();
         for (pts, min_mean) in [
             (vec![(0.0, 0.0), (6.0, 0.0), (6.0, 4.0), (12.0, 4.0)], 0.55),
@@ -511,33 +559,47 @@ mod tests {
         ] {
             let path = Path::new(&pts).unwrap();
             let mut t = PathTracker::new(path.clone(), Direction::Forward);
-            let (mut pose, mut steer, mut worst, mut time) = (Pose2::default(), 0.0, 0.0f64, 0.0);
-            let mut done = false;
-            for _ in 0..4000 {
-                let o = t.step(&p, pose, Some(steer), p.period_s);
-                if o.done {
-                    done = true;
-                    break;
-                }
-                let ds = p.steer_rate_max_radps * p.period_s;
-                steer += (o.command.steer_rad - steer).clamp(-ds, ds);
-                for _ in 0..50 {
-                    let (dx, dy, dth) =
-                        kinematics(pose.theta, o.command.v_mps, steer, p.wheelbase_m);
-                    pose = Pose2::new(
-                        pose.x + dx * 1e-3,
-                        pose.y + dy * 1e-3,
-                        pose.theta + dth * 1e-3,
-                    );
-                }
+            let (mut worst, mut done, mut stalled) = (0.0f64, false, false);
+            let (pose, steps) = drive(&mut t, Pose2::default(), |o, pose| {
                 worst = worst.max(path.project(pose.x, pose.y).1);
-                time += p.period_s;
-            }
+                stalled |= o.stalled;
+                done = o.done;
+                done
+            });
             assert!(done, "{pts:?}: {pose:?}");
+            assert!(!stalled, "{pts:?}");
             assert!(worst <= 0.15, "{pts:?}: cross-track {worst:.3} m");
+            let time = steps as f64 * p.period_s;
             let mean = path.length() / time;
             assert!(mean >= min_mean, "{pts:?}: {mean:.2} m/s over {time:.1} s");
         }
+    }
+
+    /// The cross-dock mission's orbit: facing west 1.3 m short of a via
+    /// point whose next leg turns 130 deg, the forward law circles at full
+    /// lock. That is reported as a stall after about one turn round, and
+    /// not before the truck has driven STALL_TRAVEL_M past the progress it
+    /// made on the first leg (up to 1.3 m).
+    #[test]
+    fn circling_a_corner_it_cannot_take_is_a_stall() {
+        let p = params();
+        let pts = [(31.0, 3.84), (30.0, 3.0), (30.0, 9.6), (22.0, 9.6)];
+        let mut t = PathTracker::new(Path::new(&pts).unwrap(), Direction::Forward);
+        let mut wheel = 0.0;
+        let (pose, steps) = drive(
+            &mut t,
+            Pose2::new(31.0, 3.84, std::f64::consts::PI),
+            |o, _| {
+                wheel += o.command.v_mps.abs() * p.period_s;
+                o.stalled
+            },
+        );
+        assert!(steps < 4000, "no stall seen: {pose:?}");
+        assert!(
+            (STALL_TRAVEL_M..STALL_TRAVEL_M + 2.0).contains(&wheel),
+            "{wheel:.2} m driven"
+        );
+        assert!(pose.y < 5.0, "it had not got round: {pose:?}");
     }
 
     #[test]

@@ -141,8 +141,7 @@ impl Turn {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::testutil::params;
-    use shared::model::kinematics;
+    use crate::control::testutil::{drive_model, params};
 
     /// Closed loop on the kinematics with the wheel following the set-point
     /// at the steering rate limit.
@@ -162,15 +161,7 @@ mod tests {
             }
             let ds = p.steer_rate_max_radps * p.period_s;
             steer += (o.command.steer_rad - steer).clamp(-ds, ds);
-            // Euler in 1 ms steps along (1)-(3).
-            for _ in 0..50 {
-                let (dx, dy, dth) = kinematics(pose.theta, o.command.v_mps, steer, p.wheelbase_m);
-                pose = Pose2::new(
-                    pose.x + dx * 1e-3,
-                    pose.y + dy * 1e-3,
-                    pose.theta + dth * 1e-3,
-                );
-            }
+            pose = drive_model(pose, o.command.v_mps, steer, p.wheelbase_m, 50);
             travel = travel.max(pose.x.hypot(pose.y));
         }
         (pose, travel, false)
