@@ -6,16 +6,14 @@
 //! nav200_poll_ms (so a fix is up to one measurement period old), odometry
 //! from the quantised traction encoder, and LRF scans ray-cast at the scan
 //! rate with range noise. All rates and noise levels come from vehicle.toml.
+//! The decisions are the action process's own: [`run`] drives
+//! [`ActionCore`] with those samples on a simulated clock, and reads what
+//! it reports of the law from the status each tick returns.
 
 use crate::control::{
-    CollisionAvoidance, Command, ConfigurationControl, ControlParams, Direction,
-    NavigationFunction, Obstacle, ObstacleMemory, Path, PathTracker, Pose2, PoseEstimator,
-    choose_direction, obstacles::obstacles_from_scan,
+    ControlParams, Direction, NavigationFunction, Obstacle, Path, PathTracker, Pose2,
 };
-
-/// How long obstacles out of the LRF's view are remembered (longer than an
-/// avoidance episode lasts before the FSM's timeout).
-pub const OBSTACLE_MEMORY_S: f64 = 120.0;
+use crate::process::{ActionCore, ActionGoal};
 use crate::scan_synth::synthesize_scan;
 use anyhow::{Context, bail};
 use rand::{SeedableRng, rngs::StdRng};
@@ -24,6 +22,7 @@ use serde::Serialize;
 use shared::config::VehicleConfig;
 use shared::geometry::wrap;
 use shared::model::{ModelParams, PlantState, Setpoints, Vehicle};
+use shared::msg::{MotorCommand, Pose, ProtectiveStop, VehicleState};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -211,6 +210,9 @@ pub struct Summary {
     /// Blocked runs: from the last time the vehicle moved (true speed above
     /// 1 cm/s) to the law's report.
     pub blocked_after_rest_s: Option<f64>,
+    /// Control steps the core's protective stop overrode the law (a field,
+    /// the rear protection, a stale input; the trajectory says which).
+    pub protective_steps: u32,
 }
 
 /// One control step of a run.
@@ -233,6 +235,8 @@ pub struct Sample {
     /// Moving goal (path) or goal.
     pub goal_x_m: f64,
     pub goal_y_m: f64,
+    /// The protective stop the core applied at this step ("none" if none).
+    pub protective: &'static str,
 }
 
 /// Everything a run needs, independent of the command line.
@@ -258,64 +262,117 @@ pub struct Run {
     pub last_obstacles: Vec<Obstacle>,
 }
 
-enum Active {
-    Config(ConfigurationControl),
-    Path(PathTracker),
-    Avoid(CollisionAvoidance),
+/// The simulated clock starts here (the core reads a stamp of 0 as "none").
+const T0_NS: u64 = 1_000_000_000;
+
+/// The goal a run asks the core for, as the sequencer would: a path's
+/// direction is chosen once, at the start (PathTracker's rule).
+fn goal_of_setup(setup: &Setup, path_points: &[(f64, f64)]) -> anyhow::Result<ActionGoal> {
+    Ok(match setup.law {
+        LawKind::Configuration => ActionGoal::Configuration {
+            goal: setup.to,
+            direction: setup.direction,
+        },
+        LawKind::Path => {
+            let direction = match setup.direction {
+                Some(d) => d,
+                None => PathTracker::auto_direction(&Path::new(path_points)?, setup.from),
+            };
+            ActionGoal::Path {
+                points: path_points.to_vec(),
+                direction,
+            }
+        }
+        LawKind::Avoid => ActionGoal::Avoid { goal: setup.to },
+    })
 }
 
-/// Run one law in the simulated world.
+/// What the laser saw before the run: the truck came to its start along
+/// the way it is sent, so the floor around the route (its points and every
+/// metre between them, looking both ways) is known, as it is to a truck
+/// that drove there. Without it the rear protection refuses every
+/// reversal, as it does for a truck that has never looked behind. The
+/// marks reach the core the way a restarted process's do: a predecessor's
+/// seen map (`ActionCore::restore_seen`).
+fn seen_before_the_run(
+    cfg: &VehicleConfig,
+    p: &ControlParams,
+    setup: &Setup,
+    route: &[(f64, f64)],
+) -> anyhow::Result<crate::protective::seen::SeenSnapshot> {
+    let mut looked = ActionCore::new(cfg)?;
+    let mut points = vec![route[0]];
+    for w in route.windows(2) {
+        let n = ((w[1].0 - w[0].0).hypot(w[1].1 - w[0].1)).ceil().max(1.0) as usize;
+        points.extend((1..=n).map(|i| {
+            let f = i as f64 / n as f64;
+            (
+                w[0].0 + f * (w[1].0 - w[0].0),
+                w[0].1 + f * (w[1].1 - w[0].1),
+            )
+        }));
+    }
+    let inside = |x: f64, y: f64| {
+        setup
+            .obstacles
+            .iter()
+            .any(|o| (x - o.x_m).hypot(y - o.y_m) <= o.r_m + p.radius_m)
+    };
+    let mut seq = 0;
+    for (x, y) in points.into_iter().filter(|&(x, y)| !inside(x, y)) {
+        for heading in [
+            setup.from.theta,
+            wrap(setup.from.theta + std::f64::consts::PI),
+        ] {
+            seq += 1;
+            let at = Pose2::new(x, y, heading);
+            looked.on_pose(Pose {
+                stamp_ns: T0_NS,
+                seq,
+                x_m: at.x,
+                y_m: at.y,
+                theta_rad: at.theta,
+                quality: 100,
+                reflectors: 4,
+                valid: true,
+                dropped_frames: 0,
+            });
+            let mut scan = synthesize_scan(at, &p.obstacles, &setup.obstacles, &[], 0.0, None);
+            scan.stamp_ns = T0_NS;
+            looked.on_scan(&scan);
+        }
+    }
+    Ok(looked.seen_snapshot(T0_NS))
+}
+
+/// Run one law in the simulated world: the action process's own core
+/// ([`ActionCore`]) fed the samples the live mesh would give it, at their
+/// rates and with their stamps, on a simulated clock.
 pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
     let p = ControlParams::from_config(cfg)?;
-    let l = p.wheelbase_m;
     let path_points: Vec<(f64, f64)> = std::iter::once((setup.from.x, setup.from.y))
         .chain(setup.via.iter().copied())
         .chain(std::iter::once((setup.to.x, setup.to.y)))
         .collect();
-    let (mut active, direction) = match setup.law {
-        LawKind::Configuration => {
-            let d = setup
-                .direction
-                .unwrap_or_else(|| choose_direction(setup.from, setup.to));
-            (
-                Active::Config(ConfigurationControl::new(setup.to, setup.direction)),
-                d,
-            )
-        }
-        LawKind::Path => {
-            let path = Path::new(&path_points)?;
-            let d = setup
-                .direction
-                .unwrap_or_else(|| PathTracker::auto_direction(&path, setup.from));
-            (Active::Path(PathTracker::new(path, d)), d)
-        }
-        LawKind::Avoid => (
-            Active::Avoid(CollisionAvoidance::new(setup.to)),
-            Direction::Forward,
-        ),
-    };
+    let mut core = ActionCore::new(cfg)?;
+    core.command(&goal_of_setup(setup, &path_points)?)?;
+    if setup.obstacles_from == ObstacleSource::Truth {
+        core.set_known_obstacles(Some(setup.obstacles.clone()));
+    }
+    let seen = seen_before_the_run(cfg, &p, setup, &path_points)?;
+    core.restore_seen(&seen, T0_NS);
     let path_for_xtrack = (setup.law == LawKind::Path)
         .then(|| Path::new(&path_points))
         .transpose()?;
 
+    // The pose noise draws from one stream, the scans' from another: the
+    // fixes of a run do not depend on how many scans it took.
     let mut rng = StdRng::seed_from_u64(setup.seed);
-    let sd_xy = if setup.noise {
-        cfg.sim.nav200_noise_xy_m
-    } else {
-        0.0
-    };
-    let sd_th = if setup.noise {
-        cfg.sim.nav200_noise_theta_rad
-    } else {
-        0.0
-    };
-    let n_xy = Normal::new(0.0, sd_xy.max(0.0)).context("nav200 noise")?;
-    let n_th = Normal::new(0.0, sd_th.max(0.0)).context("nav200 noise")?;
-    let lrf_noise = if setup.noise {
-        cfg.sim.lrf_noise_mm
-    } else {
-        0.0
-    };
+    let mut scan_rng = StdRng::seed_from_u64(setup.seed ^ 0x5ca7);
+    let noise = |sd: f64| if setup.noise { sd.max(0.0) } else { 0.0 };
+    let n_xy = Normal::new(0.0, noise(cfg.sim.nav200_noise_xy_m)).context("nav200 noise")?;
+    let n_th = Normal::new(0.0, noise(cfg.sim.nav200_noise_theta_rad)).context("nav200 noise")?;
+    let lrf_noise = noise(cfg.sim.lrf_noise_mm);
 
     let mut vehicle = Vehicle::new(
         ModelParams::from_config(cfg),
@@ -337,17 +394,14 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
     let control_us = us(p.period_s);
     let end_us = us(setup.duration_s.max(0.1));
     let ticks_per_m = cfg.plc.ticks_per_m;
+    let now_ns = |t_us: u64| T0_NS + t_us * 1000;
 
-    let mut est = PoseEstimator::new(p.fix_gain);
-    let mut est_t_us = 0u64;
     let mut nav_meas: Option<Pose2> = None;
-    let mut meas_v = 0.0;
-    let mut meas_steer = 0.0;
     let mut last_ticks = (vehicle.state.odometer_m * ticks_per_m).floor();
-    let mut command = Command::ZERO;
+    let mut command = MotorCommand::default();
     let mut setpoints = Setpoints::default();
-    let mut obstacles_used: Vec<Obstacle> = Vec::new();
-    let mut memory = ObstacleMemory::new(OBSTACLE_MEMORY_S);
+    let (mut seq_vehicle, mut seq_pose) = (0u64, 0u64);
+    let mut direction: Option<Direction> = None;
     let mut trajectory = Vec::new();
     let mut reached_at: Option<f64> = None;
     let mut stop_reason = "timeout".to_string();
@@ -363,6 +417,7 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
     let mut last_xy = (setup.from.x, setup.from.y);
     let mut last_moving_s = 0.0;
     let mut blocked_after_rest: Option<f64> = None;
+    let mut protective_steps = 0u32;
     let nf_truth = NavigationFunction {
         goal: setup.to,
         obstacles: &setup.obstacles,
@@ -372,7 +427,8 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
 
     let mut t_us = 0u64;
     loop {
-        // --- sensors and bridge at their own rates (events at t_us) ---
+        let now = now_ns(t_us);
+        // --- the devices and the bridge at their own rates ---
         if t_us.is_multiple_of(nav_meas_us) {
             let s = vehicle.state;
             nav_meas = Some(Pose2::new(
@@ -381,85 +437,75 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
                 wrap(s.theta_rad + n_th.sample(&mut rng)),
             ));
         }
-        let advance = |est: &mut PoseEstimator, est_t_us: &mut u64, v: f64, d: f64| {
-            est.predict(v, d, (t_us - *est_t_us) as f64 * 1e-6, l);
-            *est_t_us = t_us;
-        };
         if t_us.is_multiple_of(bridge_us) {
-            advance(&mut est, &mut est_t_us, meas_v, meas_steer);
-            let ticks = (vehicle.state.odometer_m * ticks_per_m).floor();
-            meas_v = (ticks - last_ticks) / ticks_per_m / (bridge_us as f64 * 1e-6);
+            // The bridge's cycle: the PLC's input registers (the encoder's
+            // change, the steering angle in 0.01 deg) become resource/vehicle,
+            // and the newest motor command becomes the set-points.
+            let s = vehicle.state;
+            let ticks = (s.odometer_m * ticks_per_m).floor();
+            let speed = (ticks - last_ticks) / ticks_per_m / (bridge_us as f64 * 1e-6);
             last_ticks = ticks;
-            meas_steer = (vehicle.state.steer_rad.to_degrees() * 100.0).round() / 100.0;
-            meas_steer = meas_steer.to_radians();
+            let steer = ((s.steer_rad.to_degrees() * 100.0).round() / 100.0).to_radians();
+            seq_vehicle += 1;
+            core.on_vehicle(VehicleState {
+                stamp_ns: now,
+                seq: seq_vehicle,
+                speed_mps: speed,
+                steer_rad: steer,
+                fork_m: s.fork_m,
+                traction_ticks: ticks as i32,
+                ready: true,
+                setpoint_v_mps: setpoints.v_mps,
+                setpoint_steer_rad: setpoints.steer_rad,
+                ..Default::default()
+            });
             setpoints = Setpoints {
                 v_mps: command.v_mps,
                 steer_rad: command.steer_rad,
-                fork_m: 0.0,
+                fork_m: command.fork_m,
             };
         }
         if let (true, Some(z)) = (t_us.is_multiple_of(nav_poll_us), nav_meas) {
-            advance(&mut est, &mut est_t_us, meas_v, meas_steer);
-            est.fix(z);
+            // The driver's poll answers with the newest measurement.
+            seq_pose += 1;
+            core.on_pose(Pose {
+                stamp_ns: now,
+                seq: seq_pose,
+                x_m: z.x,
+                y_m: z.y,
+                theta_rad: z.theta,
+                quality: 100,
+                reflectors: 4,
+                valid: true,
+                dropped_frames: 0,
+            });
         }
-        if setup.law == LawKind::Avoid && t_us.is_multiple_of(scan_us) {
-            obstacles_used = match setup.obstacles_from {
-                ObstacleSource::Truth => setup.obstacles.clone(),
-                ObstacleSource::Scan => {
-                    let s = vehicle.state;
-                    let truth_pose = Pose2::new(s.x_m, s.y_m, s.theta_rad);
-                    let scan = synthesize_scan(
-                        truth_pose,
-                        &p.obstacles,
-                        &setup.obstacles,
-                        &[],
-                        lrf_noise,
-                        Some(&mut rng),
-                    );
-                    // The scan is placed in the world with the pose estimate.
-                    match est.pose() {
-                        Some(e) => {
-                            let seen = obstacles_from_scan(&scan, e, &p.obstacles);
-                            memory.update(&seen, e, t_us as f64 * 1e-6, &p.obstacles)
-                        }
-                        None => Vec::new(),
-                    }
-                }
-            };
+        if t_us.is_multiple_of(scan_us) {
+            let s = vehicle.state;
+            let truth_pose = Pose2::new(s.x_m, s.y_m, s.theta_rad);
+            let mut scan = synthesize_scan(
+                truth_pose,
+                &p.obstacles,
+                &setup.obstacles,
+                &[],
+                lrf_noise,
+                Some(&mut scan_rng),
+            );
+            scan.stamp_ns = now;
+            core.on_scan(&scan);
         }
         // --- the control step ---
         if t_us.is_multiple_of(control_us) {
-            advance(&mut est, &mut est_t_us, meas_v, meas_steer);
+            let (msg, st) = core.tick(now);
+            command = msg;
             let t_s = t_us as f64 * 1e-6;
             let s = vehicle.state;
             let truth = Pose2::new(s.x_m, s.y_m, s.theta_rad);
-            let (mut goal_x, mut goal_y) = (setup.to.x, setup.to.y);
-            let mut done = false;
-            let mut blocked = false;
-            command = match est.pose() {
-                None => Command::ZERO,
-                Some(pose) => match &mut active {
-                    Active::Config(c) => {
-                        let o = c.step(&p, pose, Some(meas_steer), p.period_s);
-                        done = o.reached;
-                        switches = o.switches;
-                        o.command
-                    }
-                    Active::Path(t) => {
-                        let o = t.step(&p, pose, Some(meas_steer), p.period_s);
-                        done = o.done;
-                        goal_x = o.goal_x_m;
-                        goal_y = o.goal_y_m;
-                        o.command
-                    }
-                    Active::Avoid(a) => {
-                        let o = a.step(&p, pose, Some(meas_steer), &obstacles_used, p.period_s);
-                        done = o.reached;
-                        blocked = o.blocked && !o.reached;
-                        o.command
-                    }
-                },
-            };
+            direction = direction.or(st.direction);
+            switches = switches.max(st.switches);
+            protective_steps += u32::from(st.protective != ProtectiveStop::None);
+            let done = st.reached;
+            let blocked = st.blocked && !st.reached;
             // Bookkeeping on the true state.
             let v_true = (setup.law == LawKind::Avoid)
                 .then(|| nf_truth.value(truth))
@@ -480,9 +526,8 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
             if let Some(path) = &path_for_xtrack {
                 max_xtrack = max_xtrack.max(path.project(s.x_m, s.y_m).1);
             }
-            let e = est
-                .pose()
-                .unwrap_or(Pose2::new(f64::NAN, f64::NAN, f64::NAN));
+            let e = st.pose.unwrap_or(Pose2::new(f64::NAN, f64::NAN, f64::NAN));
+            let goal = |v: f64, or: f64| if v.is_finite() { v } else { or };
             trajectory.push(Sample {
                 t_s,
                 x_m: s.x_m,
@@ -490,14 +535,15 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
                 theta_rad: s.theta_rad,
                 v_mps: s.v_mps,
                 steer_rad: s.steer_rad,
-                cmd_v_mps: command.v_mps,
-                cmd_steer_rad: command.steer_rad,
+                cmd_v_mps: msg.v_mps,
+                cmd_steer_rad: msg.steer_rad,
                 est_x_m: e.x,
                 est_y_m: e.y,
                 est_theta_rad: e.theta,
                 v_value: v_true,
-                goal_x_m: goal_x,
-                goal_y_m: goal_y,
+                goal_x_m: goal(st.goal_x_m, setup.to.x),
+                goal_y_m: goal(st.goal_y_m, setup.to.y),
+                protective: st.protective.label(),
             });
             if done && reached_at.is_none() {
                 reached_at = Some(t_s);
@@ -533,7 +579,7 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
     };
     let summary = Summary {
         law: setup.law,
-        direction,
+        direction: direction.unwrap_or(Direction::Forward),
         reached,
         time_s,
         final_position_error_m: (s.x_m - setup.to.x).hypot(s.y_m - setup.to.y),
@@ -546,12 +592,15 @@ pub fn run(cfg: &VehicleConfig, setup: &Setup) -> anyhow::Result<Run> {
         stop_reason,
         path_length_m: path_length,
         blocked_after_rest_s: blocked_after_rest,
+        protective_steps,
     };
     Ok(Run {
         summary,
         trajectory,
-        last_obstacles: if setup.obstacles_from == ObstacleSource::Scan {
-            obstacles_used
+        last_obstacles: if setup.law == LawKind::Avoid
+            && setup.obstacles_from == ObstacleSource::Scan
+        {
+            core.obstacles().to_vec()
         } else {
             Vec::new()
         },
@@ -639,6 +688,9 @@ impl std::fmt::Display for Summary {
         if let Some(x) = self.max_cross_track_m {
             write!(f, ", max cross-track {:.0} mm", x * 1000.0)?;
         }
+        if self.protective_steps > 0 {
+            write!(f, ", protective stop {} steps", self.protective_steps)?;
+        }
         if self.collided {
             write!(f, ", COLLIDED")?;
         }
@@ -649,6 +701,9 @@ impl std::fmt::Display for Summary {
 /// A picture of a run: the plan view (obstacles with their inflated disks,
 /// path, trajectory coloured by driving direction, vehicle outlines every few
 /// seconds, start and goal) over a strip chart of speed, steering and V.
+/// processes/forkmesh/src/mission/svg.rs draws another scene (a mission on
+/// a warehouse map, coloured by the sequencer's state); the two share the
+/// y-flipped frame, the driven polyline and the legend's shape only.
 pub fn svg(cfg: &VehicleConfig, setup: &Setup, run: &Run) -> String {
     let g = &cfg.geometry;
     let r = g.radius_m;
@@ -1137,6 +1192,87 @@ mod tests {
         );
         let e = simulate(&parse("kappa=12", "1e300")).unwrap_err();
         assert!(e.to_string().contains("--duration"), "{e}");
+    }
+
+    fn setup(law: LawKind, from: Pose2, to: Pose2) -> Setup {
+        Setup {
+            law,
+            from,
+            to,
+            via: Vec::new(),
+            obstacles: Vec::new(),
+            direction: None,
+            obstacles_from: ObstacleSource::Scan,
+            duration_s: 40.0,
+            seed: 7,
+            noise: true,
+        }
+    }
+
+    /// The run is the action process's core, its protection included: a box
+    /// behind a truck sent backward (seen on the way in) stops it in the
+    /// rear protection, short of the box. The laws alone, as simulate wired
+    /// them before, drove into it.
+    #[test]
+    fn a_box_behind_stops_the_run_in_the_cores_rear_protection() {
+        let cfg = crate::control::testutil::vehicle_config();
+        let mut s = setup(
+            LawKind::Configuration,
+            Pose2::new(0.0, 0.0, 0.0),
+            Pose2::new(-5.0, 0.0, 0.0),
+        );
+        s.obstacles = vec![Obstacle {
+            x_m: -3.5,
+            y_m: 0.0,
+            r_m: 0.3,
+        }];
+        let r = run(&cfg, &s).unwrap();
+        let sum = &r.summary;
+        assert_eq!(sum.direction, Direction::Backward, "{sum}");
+        assert!(!sum.reached && !sum.collided, "{sum}");
+        assert!(sum.protective_steps > 0, "{sum}");
+        assert!(
+            r.trajectory
+                .iter()
+                .any(|t| t.protective == ProtectiveStop::FieldRear.label()),
+            "{sum}"
+        );
+        let moved = r.trajectory.iter().map(|t| -t.x_m).fold(0.0, f64::max);
+        assert!(moved > 0.5, "it reversed toward the box first ({moved} m)");
+        // It reversed at the rear protection's cap, not at v_max.
+        let fastest = r
+            .trajectory
+            .iter()
+            .map(|t| -t.cmd_v_mps)
+            .fold(0.0, f64::max);
+        assert!(
+            fastest <= cfg.safety.reverse_max_mps() + 1e-9,
+            "reversed at {fastest} m/s"
+        );
+    }
+
+    /// What the summary and the trajectory say of the law comes from the
+    /// core's tick: the direction it chose, the moving goal along the route.
+    /// The route behind was seen before the run, so the reversal is not
+    /// refused as unseen.
+    #[test]
+    fn a_path_behind_is_driven_backward_from_the_cores_status() {
+        let cfg = crate::control::testutil::vehicle_config();
+        let s = setup(
+            LawKind::Path,
+            Pose2::new(0.0, 0.0, 0.0),
+            Pose2::new(-3.0, 0.0, 0.0),
+        );
+        let r = run(&cfg, &s).unwrap();
+        let sum = &r.summary;
+        assert!(sum.reached, "{sum}");
+        assert_eq!(sum.direction, Direction::Backward, "{sum}");
+        assert_eq!(sum.protective_steps, 0, "{sum}");
+        let first = r.trajectory.first().unwrap();
+        let last = r.trajectory.last().unwrap();
+        assert!(first.goal_x_m > -1.0, "the goal starts near the truck");
+        assert!((last.goal_x_m + 3.0).abs() < 0.05, "{}", last.goal_x_m);
+        assert!(last.est_x_m.is_finite(), "the estimate is the core's");
     }
 
     #[test]

@@ -45,6 +45,10 @@ use shared::topics;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
+/// How long obstacles out of the LRF's view are remembered (longer than an
+/// avoidance episode lasts before the FSM's timeout).
+pub const OBSTACLE_MEMORY_S: f64 = 120.0;
+
 /// What the sequencer asks the action layer to do (the content the proposed
 /// sequencer/action_command message will carry).
 #[derive(Debug, Clone, PartialEq)]
@@ -119,6 +123,20 @@ pub struct TickStatus {
     pub stale_inputs: u8,
     /// Why the truck is being stopped, if it is.
     pub protective: ProtectiveStop,
+    /// The pose estimate the step ran on (None: none yet, or stale).
+    pub pose: Option<Pose2>,
+    /// The law's goal for this step: the moving goal on the route (path),
+    /// the goal (configuration) or the via point (avoid); NaN otherwise.
+    pub goal_x_m: f64,
+    pub goal_y_m: f64,
+    /// Path only: the moving goal's arc length along the route, and the
+    /// estimate's distance to the via points' polyline (NaN otherwise).
+    pub s_m: f64,
+    pub cross_track_m: f64,
+    /// The way the law drives (configuration, path; None otherwise).
+    pub direction: Option<Direction>,
+    /// Configuration control: forward/backward switches so far.
+    pub switches: u32,
 }
 
 /// The decisions of the action process, as a pure function of the samples
@@ -157,6 +175,8 @@ pub struct ActionCore {
     scan_stamp_ns: u64,
     obstacles: Vec<Obstacle>,
     memory: ObstacleMemory,
+    /// Obstacles given instead of those the scans show ([`Self::set_known_obstacles`]).
+    known_obstacles: Option<Vec<Obstacle>>,
     scan_points: Vec<(f64, f64)>,
     /// The LRF's pose when the newest scan was taken.
     sensor: Option<Pose2>,
@@ -204,7 +224,8 @@ impl ActionCore {
             vehicle: None,
             scan_stamp_ns: 0,
             obstacles: Vec::new(),
-            memory: ObstacleMemory::new(crate::offline::OBSTACLE_MEMORY_S),
+            memory: ObstacleMemory::new(OBSTACLE_MEMORY_S),
+            known_obstacles: None,
             scan_points: Vec::new(),
             sensor: None,
             active: Active::Idle,
@@ -340,6 +361,9 @@ impl ActionCore {
         self.protection.on_scan(pose.compose(m.x, m.y, m.theta), s);
         let pts = crate::control::scan_to_points(s, pose, &self.params.obstacles);
         self.scan_points = pts.iter().map(|p| (p.x_m, p.y_m)).collect();
+        if self.known_obstacles.is_some() {
+            return;
+        }
         let seen = crate::control::obstacles_from_points(&pts, pose, &self.params.obstacles);
         self.obstacles = self.memory.update(
             &seen,
@@ -347,6 +371,21 @@ impl ActionCore {
             s.stamp_ns as f64 * 1e-9,
             &self.params.obstacles,
         );
+    }
+
+    /// The laws take these obstacles instead of the disks they find in the
+    /// scans (None: the scans' again). `forkmesh simulate --obstacles-from
+    /// truth` gives the true disks, to test a law apart from the laser's
+    /// clustering; the scans still feed the protective field and OB.
+    pub fn set_known_obstacles(&mut self, known: Option<Vec<Obstacle>>) {
+        self.obstacles = known.clone().unwrap_or_default();
+        self.known_obstacles = known;
+    }
+
+    /// The obstacle disks the laws use now (remembered from the scans, or
+    /// the known ones).
+    pub fn obstacles(&self) -> &[Obstacle] {
+        &self.obstacles
     }
 
     /// Which inputs are past their deadlines at `now_ns` ([`stale_input`] bits).
@@ -410,6 +449,10 @@ impl ActionCore {
         let mut st = TickStatus {
             v_value: f64::NAN,
             distance_m: f64::NAN,
+            goal_x_m: f64::NAN,
+            goal_y_m: f64::NAN,
+            s_m: f64::NAN,
+            cross_track_m: f64::NAN,
             stale_pose: stale & stale_input::POSE != 0,
             stale_scan: stale & stale_input::SCAN != 0,
             stale_inputs: stale,
@@ -420,6 +463,7 @@ impl ActionCore {
         } else {
             self.estimator.pose()
         };
+        st.pose = pose;
         let steer = self.vehicle.map(|v| v.steer_rad);
         let mut source = self
             .fix_stamp_ns
@@ -577,12 +621,19 @@ impl ActionCore {
                 let o = c.step(p, pose, steer, dt);
                 st.reached = o.reached;
                 st.distance_m = o.position_error_m;
+                (st.goal_x_m, st.goal_y_m) = (c.goal().x, c.goal().y);
+                st.direction = Some(o.direction);
+                st.switches = o.switches;
                 (o.command, CommandMode::Auto)
             }
             Active::Path(t) => {
                 let o = t.step(p, pose, steer, dt);
                 st.reached = o.done;
                 st.next_via = o.next_via as u32;
+                st.blocked = o.stalled;
+                (st.goal_x_m, st.goal_y_m) = (o.goal_x_m, o.goal_y_m);
+                (st.s_m, st.cross_track_m) = (o.s_m, o.cross_track_m);
+                st.direction = Some(t.direction());
                 let next = t.path().points()[o.next_via.min(t.path().points().len() - 1)];
                 st.distance_m = (next.0 - pose.x).hypot(next.1 - pose.y);
                 let hw = p.width_m / 2.0 + p.ob_margin_m;
@@ -601,6 +652,7 @@ impl ActionCore {
                 st.v_value = o.v_value.unwrap_or(f64::NAN);
                 st.distance_m = o.distance_m;
                 let g = a.goal();
+                (st.goal_x_m, st.goal_y_m) = (g.x, g.y);
                 let hw = p.width_m / 2.0 + p.ob_margin_m;
                 st.ob = crate::control::obstacle_on_the_way(
                     pose,
@@ -1198,6 +1250,27 @@ mod tests {
                 assert!(f.v.abs() > 0.1, "{what}: did not go on ({})", f.v);
             }
         }
+    }
+
+    /// Known obstacles replace the scans' disks for the laws until taken
+    /// back; the scans still feed the protection.
+    #[test]
+    fn known_obstacles_replace_the_scans_disks() {
+        let cfg = vehicle_config();
+        let mut core = ActionCore::new(&cfg).unwrap();
+        let t = 1_000 * MS;
+        core.on_pose(pose(t, 0.0, 0.0, 0.0));
+        let known = vec![Obstacle {
+            x_m: 2.0,
+            y_m: 0.5,
+            r_m: 0.3,
+        }];
+        core.set_known_obstacles(Some(known.clone()));
+        core.on_scan(&clear_scan(t + 100 * MS));
+        assert_eq!(core.obstacles(), &known[..]);
+        core.set_known_obstacles(None);
+        core.on_scan(&clear_scan(t + 200 * MS));
+        assert!(core.obstacles().is_empty(), "{:?}", core.obstacles());
     }
 
     #[test]
