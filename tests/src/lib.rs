@@ -98,6 +98,22 @@ impl TestMesh {
         cmd
     }
 
+    /// `forkmesh ARGS` run to its end: (succeeded, its stdout then stderr).
+    pub fn output(&self, args: &[&str], log: &str) -> (bool, String) {
+        let out = self
+            .command(args, log)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .output()
+            .expect("run forkmesh");
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        (out.status.success(), text)
+    }
+
     /// Where this test's processes write their log files
     /// (`<process>.log`, as `forkmesh up` makes its children do).
     pub fn log_dir(&self) -> PathBuf {

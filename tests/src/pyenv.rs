@@ -175,3 +175,24 @@ impl Drop for ChildGuard {
         }
     }
 }
+
+/// The VDA 5050 validator's verdict on a folder of messages
+/// (`<n>-<topic>-<serial>.json`), against the official 2.1 schemas in
+/// processes/fleet/schemas/: (all valid, its JSON report: files, counts per
+/// topic, errors).
+pub fn validate_vda5050(dir: &Path) -> (bool, serde_json::Value) {
+    let mut cmd = Command::new(python());
+    cmd.arg(thirdparty_dir().join("vda5050_validate.py"))
+        .arg(repo_root().join("processes/fleet/schemas"))
+        .arg(dir)
+        .env("PYTHONDONTWRITEBYTECODE", "1");
+    let (ok, out) = match run_to_end(&mut cmd, Duration::from_secs(120)) {
+        Ok(out) => (true, out),
+        Err(e) => (false, e),
+    };
+    let line = out
+        .lines()
+        .find(|l| l.starts_with('{'))
+        .unwrap_or_else(|| panic!("no JSON from the validator: {out}"));
+    (ok, serde_json::from_str(line).unwrap())
+}

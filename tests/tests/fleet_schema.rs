@@ -4,8 +4,8 @@
 //! (processes/fleet/schemas/), checked by a third-party validator: the
 //! `jsonschema` package from PyPI, in the harness's Python environment.
 
-use harness::pyenv::{python, run_to_end, thirdparty_dir};
-use harness::{forkmesh_exe, repo_root};
+use harness::forkmesh_exe;
+use harness::pyenv::{run_to_end, validate_vda5050 as validate};
 use serde_json::Value as Json;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -26,24 +26,6 @@ impl Drop for TempDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
     }
-}
-
-/// The validator's verdict on a folder of messages: (passed, its JSON).
-fn validate(dir: &Path) -> (bool, Json) {
-    let mut cmd = Command::new(python());
-    cmd.arg(thirdparty_dir().join("vda5050_validate.py"))
-        .arg(repo_root().join("processes/fleet/schemas"))
-        .arg(dir)
-        .env("PYTHONDONTWRITEBYTECODE", "1");
-    let (ok, out) = match run_to_end(&mut cmd, Duration::from_secs(120)) {
-        Ok(out) => (true, out),
-        Err(e) => (false, e),
-    };
-    let line = out
-        .lines()
-        .find(|l| l.starts_with('{'))
-        .unwrap_or_else(|| panic!("no JSON from the validator: {out}"));
-    (ok, serde_json::from_str(line).unwrap())
 }
 
 fn read(dir: &Path) -> Vec<(String, Json)> {

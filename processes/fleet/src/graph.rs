@@ -88,6 +88,26 @@ impl Graph {
         Self::new(&nodes, &edges)
     }
 
+    /// The map's roadmap with each station as a dead-end spur off its
+    /// nearest via point: a pick or a drop is a node of the order (VDA 5050
+    /// runs actions at nodes), and a truck at a station blocks no through
+    /// way (the traffic rule of docs/fleet.md).
+    pub fn from_map_with_stations(map: &Map) -> Result<Self, GraphError> {
+        let mut g = Self::from_map(map)?;
+        let vias = g.nodes.len();
+        for s in &map.stations {
+            let near = (0..vias).min_by(|&a, &b| {
+                let d = |n: usize| (g.nodes[n].x_m - s.x_m).hypot(g.nodes[n].y_m - s.y_m);
+                d(a).total_cmp(&d(b))
+            });
+            let n = g.add_node(&s.name, s.x_m, s.y_m)?;
+            if let Some(near) = near {
+                g.add_edge(near, n);
+            }
+        }
+        Ok(g)
+    }
+
     /// A grid warehouse: `cols` x `rows` aisle crossings `g<c>_<r>`, `spacing_m`
     /// apart, joined to their four neighbours, and at each crossing a dead-end
     /// spur `s<c>_<r>` (a pick/drop location or a parking place, off the aisle
@@ -257,6 +277,24 @@ mod tests {
         let (way, _) = g.shortest(v1, v4, |n| n == g.node("v2").unwrap()).unwrap();
         let names: Vec<&str> = way.iter().map(|&n| g.nodes[n].name.as_str()).collect();
         assert_eq!(names, ["v1", "v6", "v5", "v4"]);
+    }
+
+    #[test]
+    fn stations_are_spurs_off_their_nearest_via_point() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let map = Map::load(&root.join("config/maps/warehouse.toml")).unwrap();
+        let g = Graph::from_map_with_stations(&map).unwrap();
+        assert_eq!((g.nodes.len(), g.edges.len()), (10, 11));
+        let (pickup, drop) = (g.node("pickup").unwrap(), g.node("drop").unwrap());
+        let ends = |n: usize| -> Vec<&str> {
+            g.neighbours(n)
+                .iter()
+                .map(|&(m, _)| g.nodes[m].name.as_str())
+                .collect()
+        };
+        // pickup (27.5, 11.8) is 4.5 m from v4; drop (14, 8.2) 3.6 m below v5.
+        assert_eq!((ends(pickup), ends(drop)), (vec!["v4"], vec!["v5"]));
+        assert!((g.edges[g.edge("v4-pickup").unwrap()].length_m - 4.5).abs() < 1e-9);
     }
 
     #[test]

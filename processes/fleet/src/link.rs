@@ -29,7 +29,7 @@ pub struct Rejection {
 }
 
 impl Rejection {
-    fn new(error_type: &'static str, order: &v::Order, description: String) -> Self {
+    pub fn new(error_type: &'static str, order: &v::Order, description: String) -> Self {
         Self {
             error_type,
             description,
@@ -40,7 +40,7 @@ impl Rejection {
         }
     }
 
-    fn with(mut self, key: &str, value: &str) -> Self {
+    pub fn with(mut self, key: &str, value: &str) -> Self {
         self.references.push((key.into(), value.into()));
         self
     }
@@ -58,15 +58,28 @@ pub enum Verdict {
 /// The time a pick or a drop takes in the step simulation, s.
 pub const HANDLING_S: f64 = 4.0;
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 struct Running {
     action_id: String,
     left_s: f64,
 }
 
-#[derive(Debug, Clone)]
+/// Where the vehicle is and whether it drives, as its own localisation says
+/// (the fleet-link process); without it the state shows the step motion.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Measured {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub theta_rad: f64,
+    pub driving: bool,
+}
+
+/// Serialisable (JSON: the VDA types skip absent fields) without the graph,
+/// for the fleet-link's checkpoint: [`Link::with_graph`] puts it back.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Link {
     pub serial: String,
+    #[serde(skip)]
     graph: Arc<Graph>,
     /// The last node reached, and its sequence id in the current order.
     node: usize,
@@ -87,6 +100,8 @@ pub struct Link {
     paused: bool,
     cancel: Option<String>,
     header_id: u32,
+    #[serde(default)]
+    measured: Option<Measured>,
 }
 
 impl Link {
@@ -110,7 +125,116 @@ impl Link {
             paused: false,
             cancel: None,
             header_id: 0,
+            measured: None,
         }
+    }
+
+    /// A link read back from a checkpoint, on its graph again. None when
+    /// what it holds is not on this graph (a checkpoint of another map).
+    pub fn with_graph(mut self, graph: Arc<Graph>) -> Option<Self> {
+        let known = self.node < graph.nodes.len()
+            && self.nodes.iter().all(|n| graph.node(&n.node_id).is_some())
+            && self.edges.iter().all(|e| graph.edge(&e.edge_id).is_some());
+        self.graph = graph;
+        known.then_some(self)
+    }
+
+    pub fn order_id(&self) -> &str {
+        &self.order_id
+    }
+
+    /// The nodes ahead (the last node reached is not in it).
+    pub fn ahead(&self) -> &[v::Node] {
+        &self.nodes
+    }
+
+    /// The action of the node reached that runs now, or runs next.
+    pub fn due_action(&self) -> Option<&v::Action> {
+        match &self.running {
+            Some(r) => self.here.iter().find(|a| a.action_id == r.action_id),
+            None => self.here.first(),
+        }
+    }
+
+    /// Whether the due action has started.
+    pub fn action_running(&self) -> bool {
+        self.running.is_some()
+    }
+
+    /// The vehicle's own pose and motion, for the state.
+    pub fn set_measured(&mut self, m: Measured) {
+        self.measured = Some(m);
+    }
+
+    /// The next node was reached (when it and the edge to it are
+    /// released): its actions are due. False when nothing released is ahead.
+    pub fn arrive(&mut self) -> bool {
+        let (Some(edge), Some(next)) = (self.edges.first(), self.nodes.first()) else {
+            return false;
+        };
+        if !(edge.released && next.released) {
+            return false;
+        }
+        self.along_m = 0.0;
+        self.edges.remove(0);
+        let reached = self.nodes.remove(0);
+        self.node = self.graph.node(&reached.node_id).unwrap_or(self.node);
+        self.node_seq = reached.sequence_id;
+        self.here.extend(reached.actions);
+        if self.cancel.is_some() {
+            self.finish_cancel();
+        }
+        true
+    }
+
+    /// Every released node ahead up to the first `node_id` reached (a
+    /// vehicle that passed some without being seen at them). False, and
+    /// nothing changed, when `node_id` is not released ahead.
+    pub fn arrive_through(&mut self, node_id: &str) -> bool {
+        let Some(i) = self
+            .nodes
+            .iter()
+            .position(|n| n.node_id == node_id)
+            .filter(|&i| self.edges.get(i).is_some_and(|e| e.released) && self.nodes[i].released)
+        else {
+            return false;
+        };
+        for _ in 0..=i {
+            self.arrive();
+        }
+        true
+    }
+
+    /// Start the due action (its status Running); its id.
+    pub fn start_action(&mut self) -> Option<String> {
+        if self.running.is_some() || self.paused {
+            return None;
+        }
+        let id = self.here.first()?.action_id.clone();
+        self.running = Some(Running {
+            action_id: id.clone(),
+            left_s: HANDLING_S,
+        });
+        self.set_status(&id, ActionStatus::Running);
+        Some(id)
+    }
+
+    /// The running action finished: a pick puts its load on the fork, a
+    /// drop takes it off. False when none runs.
+    pub fn finish_action(&mut self) -> bool {
+        let Some(id) = self.running.take().map(|r| r.action_id) else {
+            return false;
+        };
+        if let Some(i) = self.here.iter().position(|a| a.action_id == id) {
+            let a = self.here.remove(i);
+            match a.action_type.as_str() {
+                v::PICK => self.load = a.param(v::LOAD_ID).map(String::from),
+                v::DROP => self.load = None,
+                _ => {}
+            }
+        }
+        self.set_status(&id, ActionStatus::Finished);
+        true
     }
 
     pub fn node(&self) -> usize {
@@ -165,23 +289,69 @@ impl Link {
                 Verdict::Accepted
             }
             Ok(other) => other,
-            Err(r) => {
-                self.errors.push(v::Error {
-                    error_type: r.error_type.into(),
-                    error_references: r
-                        .references
-                        .iter()
-                        .map(|(k, val)| v::ErrorReference {
-                            reference_key: k.clone(),
-                            reference_value: val.clone(),
-                        })
-                        .collect(),
-                    error_description: Some(r.description.clone()),
-                    error_level: v::ErrorLevel::Warning,
-                });
-                Verdict::Rejected(r)
+            Err(r) => self.reject(r),
+        }
+    }
+
+    /// Reject an order whole for a reason of the caller's (what the
+    /// vehicle's own layers cannot do): the reason goes to `state.errors`.
+    pub fn reject(&mut self, r: Rejection) -> Verdict {
+        self.record(&r);
+        Verdict::Rejected(r)
+    }
+
+    fn record(&mut self, r: &Rejection) {
+        self.errors.push(v::Error {
+            error_type: r.error_type.into(),
+            error_references: r
+                .references
+                .iter()
+                .map(|(k, val)| v::ErrorReference {
+                    reference_key: k.clone(),
+                    reference_value: val.clone(),
+                })
+                .collect(),
+            error_description: Some(r.description.clone()),
+            error_level: v::ErrorLevel::Warning,
+        });
+    }
+
+    /// The vehicle's layers gave up on the running order (a task refused
+    /// or failed): what is left of it is dropped, its actions not finished
+    /// fail, and the reason goes to `state.errors`. The vehicle stays at
+    /// its last node, ready for a new order.
+    pub fn fail_order(&mut self, error_type: &'static str, description: String) {
+        let r = Rejection {
+            error_type,
+            description: description.clone(),
+            references: vec![
+                ("orderId".into(), self.order_id.clone()),
+                ("orderUpdateId".into(), self.order_update_id.to_string()),
+            ],
+        };
+        self.record(&r);
+        for s in &mut self.action_states {
+            if matches!(
+                s.action_status,
+                ActionStatus::Waiting | ActionStatus::Running
+            ) {
+                s.action_status = ActionStatus::Failed;
+                s.result_description = Some(description.clone());
             }
         }
+        self.running = None;
+        self.here.clear();
+        self.nodes.clear();
+        self.edges.clear();
+        self.along_m = 0.0;
+    }
+
+    pub fn order_update_id(&self) -> u32 {
+        self.order_update_id
+    }
+
+    pub fn action_states(&self) -> &[ActionState] {
+        &self.action_states
     }
 
     fn check(&self, order: &v::Order) -> Result<Verdict, Rejection> {
@@ -491,26 +661,9 @@ impl Link {
             if r.left_s > 0.0 {
                 return false;
             }
-            let id = self.running.take().map(|r| r.action_id).unwrap_or_default();
-            let Some(i) = self.here.iter().position(|a| a.action_id == id) else {
-                return true;
-            };
-            let a = self.here.remove(i);
-            match a.action_type.as_str() {
-                v::PICK => self.load = a.param(v::LOAD_ID).map(String::from),
-                v::DROP => self.load = None,
-                _ => {}
-            }
-            self.set_status(&id, ActionStatus::Finished);
-            return true;
+            return self.finish_action();
         }
-        if let Some(a) = self.here.first() {
-            let id = a.action_id.clone();
-            self.running = Some(Running {
-                action_id: id.clone(),
-                left_s: HANDLING_S,
-            });
-            self.set_status(&id, ActionStatus::Running);
+        if self.start_action().is_some() {
             return true;
         }
         if self.cancel.is_some() && self.along_m == 0.0 {
@@ -530,16 +683,7 @@ impl Link {
         if self.along_m < self.graph.edges[e].length_m {
             return false;
         }
-        self.along_m = 0.0;
-        self.edges.remove(0);
-        let reached = self.nodes.remove(0);
-        self.node = self.graph.node(&reached.node_id).unwrap_or(self.node);
-        self.node_seq = reached.sequence_id;
-        self.here.extend(reached.actions);
-        if self.cancel.is_some() {
-            self.finish_cancel();
-        }
-        true
+        self.arrive()
     }
 
     fn set_status(&mut self, id: &str, status: ActionStatus) {
@@ -550,6 +694,9 @@ impl Link {
 
     /// Where the vehicle is: on its lane at `along_m`, or at its node.
     pub fn position(&self) -> (f64, f64, f64) {
+        if let Some(m) = self.measured {
+            return (m.x_m, m.y_m, m.theta_rad);
+        }
         let g = &self.graph;
         let a = &g.nodes[self.node];
         let Some(e) = self.on_edge() else {
@@ -587,7 +734,9 @@ impl Link {
             order_update_id: self.order_update_id,
             last_node_id: g.nodes[self.node].name.clone(),
             last_node_sequence_id: self.node_seq,
-            driving: self.along_m > 0.0 && !self.paused,
+            driving: self
+                .measured
+                .map_or(self.along_m > 0.0 && !self.paused, |m| m.driving),
             paused: Some(self.paused),
             distance_since_last_node: Some(self.along_m),
             operating_mode: v::OperatingMode::Automatic,

@@ -175,6 +175,10 @@ pub struct Manager {
     /// Number of nodes released ahead of the last node reached at most
     /// (the base's length); the rest of a route stays horizon.
     pub lookahead: usize,
+    /// A vehicle with nothing to do drives back to its home. Off in the
+    /// mesh for now: the vehicle's layers take pallet moves, not bare
+    /// drives (docs/fleet.md), so it waits where its last drop left it.
+    pub go_home: bool,
 }
 
 impl Manager {
@@ -190,6 +194,7 @@ impl Manager {
             now_ms: 0,
             distances: HashMap::new(),
             lookahead: 3,
+            go_home: true,
         }
     }
 
@@ -787,7 +792,7 @@ impl Manager {
             // Nothing to do, or the next stations taken for now (one may
             // be taken by this very truck standing there): home, off the
             // aisles, rather than wait on a node others need.
-            _ if at != home => {
+            _ if at != home && self.go_home => {
                 let (way, _) = self.way(at, None, home, &blocked)?;
                 (None, way, None)
             }
@@ -1054,6 +1059,11 @@ impl Manager {
         let (pick, drop) = (status(v::PICK), status(v::DROP));
         self.vehicles[w].pick_status = pick;
         self.vehicles[w].drop_status = drop;
+        // The vehicle's layers gave up on the order (it failed its actions).
+        if pick == Some(ActionStatus::Failed) || drop == Some(ActionStatus::Failed) {
+            self.give_up(w, s);
+            return;
+        }
         if let Some(t) = route.task {
             let serial = self.vehicles[w].serial.clone();
             if pick == Some(ActionStatus::Finished) && drop != Some(ActionStatus::Finished) {
@@ -1121,23 +1131,34 @@ impl Manager {
         }
     }
 
-    /// The vehicle rejected its order: the task fails with the reason, the
-    /// route's tickets and holds beyond where it stands go.
+    /// The vehicle rejected its order, or its layers failed it: the task
+    /// fails with the reason, the route's tickets and holds beyond where it
+    /// stands go.
     fn give_up(&mut self, w: usize, s: &v::State) {
         let Some(route) = self.vehicles[w].route.take() else {
             return;
         };
-        let why = s
-            .errors
-            .iter()
-            .filter_map(|e| e.error_description.clone())
-            .collect::<Vec<_>>()
-            .join("; ");
+        // This order's errors, each once (a state keeps the older ones).
+        let mut why = Vec::<String>::new();
+        for e in &s.errors {
+            let ours = e
+                .error_references
+                .iter()
+                .any(|r| r.reference_key == "orderId" && r.reference_value == route.order_id);
+            if let Some(d) = e
+                .error_description
+                .as_ref()
+                .filter(|d| ours && !why.contains(d))
+            {
+                why.push(d.clone());
+            }
+        }
+        let why = why.join("; ");
         if let Some(t) = route.task {
             self.tasks[t].1 = TaskStatus::Failed(why.clone());
         }
         let text = format!(
-            "{} rejected {}: {why}",
+            "{} gave up {}: {why}",
             self.vehicles[w].serial, route.order_id
         );
         self.log(text);

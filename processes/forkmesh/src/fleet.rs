@@ -19,11 +19,29 @@ pub enum FleetCommand {
         #[arg(long)]
         out: PathBuf,
     },
+    /// The fleet manager over Zenoh: assigns tasks, sends orders, keeps
+    /// the vehicles (`forkmesh up --fleet`) out of each other's way.
+    Run(fleet_link::manager::RunArgs),
+    /// Give the running manager a task (move a pallet between stations).
+    Task(fleet_link::manager::TaskArgs),
+    /// The running manager's vehicles, their orders, the tasks and the reservations.
+    Status(fleet_link::manager::StatusArgs),
+    /// Put one VDA 5050 message from a JSON file on a vehicle's key (order
+    /// or instantActions), as it is: the vehicle checks it.
+    Send(fleet_link::manager::SendArgs),
 }
 
 pub fn run(cmd: FleetCommand) -> Result<()> {
     match cmd {
         FleetCommand::Messages { out } => messages(&out),
+        FleetCommand::Run(args) => {
+            shared::logging::init("fleet");
+            let stop = std::sync::atomic::AtomicBool::new(false);
+            fleet_link::manager::run(args, &stop)
+        }
+        FleetCommand::Task(args) => fleet_link::manager::task(&args),
+        FleetCommand::Status(args) => fleet_link::manager::status(&args),
+        FleetCommand::Send(args) => fleet_link::manager::send_file(&args),
     }
 }
 

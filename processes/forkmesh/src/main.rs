@@ -104,6 +104,9 @@ enum BenchWhat {
     /// The fleet manager's planning time per order with 3, 20 and 100
     /// simulated vehicles on a grid warehouse (pure logic, no processes).
     Fleet(fleet::BenchArgs),
+    /// Order sent -> accepted and state published -> seen over Zenoh on
+    /// loopback (two sessions, the manager's and a vehicle's link core).
+    FleetLink(fleet_link::bench::BenchArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq, Eq)]
@@ -116,6 +119,7 @@ pub enum Process {
     Camera,
     Sequencer,
     Deliberative,
+    FleetLink,
 }
 
 impl Process {
@@ -129,6 +133,7 @@ impl Process {
             Process::Camera => "camera",
             Process::Sequencer => "sequencer",
             Process::Deliberative => "deliberative",
+            Process::FleetLink => "fleet-link",
         }
     }
 }
@@ -153,6 +158,9 @@ fn main() {
         Some(Command::Bench {
             what: BenchWhat::Fleet(args),
         }) => fleet::bench(args),
+        Some(Command::Bench {
+            what: BenchWhat::FleetLink(args),
+        }) => fleet_link::bench::bench(&args),
         Some(Command::Fleet { what }) => fleet::run(what),
         Some(Command::Record(args)) => record(&args),
         Some(Command::Replay(args)) => replay(&args),
@@ -267,5 +275,6 @@ fn run_process(process: Process) -> Result<()> {
         Process::Camera => camera::run(&cfg, &domain),
         Process::Sequencer => sequencer::run(&cfg, &domain),
         Process::Deliberative => deliberative::run(&cfg, &domain),
+        Process::FleetLink => fleet_link::run(&cfg, &domain),
     }
 }

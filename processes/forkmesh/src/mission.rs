@@ -84,6 +84,7 @@ pub fn run(args: UpArgs) -> Result<()> {
             stop: Some(stop.clone()),
             launch,
             record: args.record.clone(),
+            fleet: args.fleet,
         };
         let domain = domain.clone();
         std::thread::Builder::new()

@@ -43,6 +43,11 @@ pub struct UpArgs {
     /// next segment (FILE's stem.1.mcap, ...).
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// A vehicle of a fleet: also start the fleet link (mesh.toml's
+    /// `fleet_only` process), which takes its orders from `forkmesh fleet
+    /// run` over Zenoh (vehicle.toml's `[fleet]`).
+    #[arg(long)]
+    pub fleet: bool,
     /// Where every process writes `<process>.log` (default: $FORKMESH_LOG_DIR,
     /// else mesh.toml's supervisor.log_dir, target/forkmesh/logs).
     #[arg(long)]
@@ -83,6 +88,7 @@ impl UpArgs {
             timeout_s: 900.0,
             sensors: SensorProfile::Paper,
             record: None,
+            fleet: false,
             log_dir: None,
         }
     }
@@ -111,6 +117,7 @@ pub fn up(args: UpArgs) -> Result<()> {
             stop: None,
             launch,
             record: args.record,
+            fleet: args.fleet,
         },
         &domain,
     )

@@ -77,6 +77,8 @@ pub struct Options {
     /// Record the mesh into this MCAP file: the `record_only` processes of
     /// the mesh file (the recorder) are started, with `-o FILE`.
     pub record: Option<PathBuf>,
+    /// A vehicle of a fleet: the `fleet_only` processes (the fleet link) too.
+    pub fleet: bool,
 }
 
 /// A tick of the supervisor later than this means it was not running (or
@@ -245,7 +247,8 @@ impl Supervisor {
         if cleaned > 0 {
             tracing::info!("cleaned {cleaned} dead nodes of domain {}", domain.prefix);
         }
-        let specs = lifecycle::selected(&cfg.processes, opts.sim, opts.record.as_deref());
+        let specs =
+            lifecycle::selected(&cfg.processes, opts.sim, opts.record.as_deref(), opts.fleet);
         anyhow::ensure!(
             specs.len() <= MAX_PROCESSES,
             "more than {MAX_PROCESSES} processes"

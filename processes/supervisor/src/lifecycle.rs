@@ -23,11 +23,19 @@ use std::time::{Duration, Instant};
 
 /// The processes of the mesh file that this run starts, in its order:
 /// `sim_only` ones only with the simulator, `record_only` ones (the
-/// recorder) only with a recording, and then with `-o FILE`.
-pub fn selected(processes: &[ProcessSpec], sim: bool, record: Option<&Path>) -> Vec<ProcessSpec> {
+/// recorder) only with a recording, and then with `-o FILE`; `fleet_only`
+/// ones (the fleet link) only on a vehicle of a fleet.
+pub fn selected(
+    processes: &[ProcessSpec],
+    sim: bool,
+    record: Option<&Path>,
+    fleet: bool,
+) -> Vec<ProcessSpec> {
     processes
         .iter()
-        .filter(|p| (sim || !p.sim_only) && (record.is_some() || !p.record_only))
+        .filter(|p| {
+            (sim || !p.sim_only) && (record.is_some() || !p.record_only) && (fleet || !p.fleet_only)
+        })
         .map(|p| {
             let mut spec = p.clone();
             if let (true, Some(file)) = (spec.record_only, record) {
@@ -457,6 +465,7 @@ mod tests {
             stop_timeout_ms: 2000,
             sim_only: false,
             record_only: false,
+            fleet_only: false,
             realtime_priority: None,
             lock_memory: false,
         }
@@ -898,13 +907,26 @@ mod tests {
         sim.sim_only = true;
         let all = [sim, spec("nav200", RestartType::Permanent, &[]), recorder];
         let names = |s: Vec<ProcessSpec>| s.into_iter().map(|p| p.name).collect::<Vec<_>>();
-        assert_eq!(names(selected(&all, false, None)), ["nav200"]);
-        assert_eq!(names(selected(&all, true, None)), ["sim", "nav200"]);
+        assert_eq!(names(selected(&all, false, None, false)), ["nav200"]);
+        assert_eq!(names(selected(&all, true, None, false)), ["sim", "nav200"]);
         let file = Path::new("/tmp/run.mcap");
-        let with = selected(&all, true, Some(file));
+        let with = selected(&all, true, Some(file), false);
         assert_eq!(names(with.clone()), ["sim", "nav200", "recorder"]);
         assert_eq!(with[2].argv(), ["record", "-o", "/tmp/run.mcap"]);
         assert_eq!(with[1].argv(), ["run", "nav200"], "others get no -o");
+    }
+
+    #[test]
+    fn the_fleet_link_runs_only_on_a_vehicle_of_a_fleet() {
+        let mut link = spec("fleet-link", RestartType::Permanent, &[]);
+        link.fleet_only = true;
+        let all = [spec("nav200", RestartType::Permanent, &[]), link];
+        let names = |s: Vec<ProcessSpec>| s.into_iter().map(|p| p.name).collect::<Vec<_>>();
+        assert_eq!(names(selected(&all, true, None, false)), ["nav200"]);
+        assert_eq!(
+            names(selected(&all, true, None, true)),
+            ["nav200", "fleet-link"]
+        );
     }
 
     #[test]

@@ -88,6 +88,10 @@ pub struct ProcessSpec {
     /// adds `-o FILE` to its `args`.
     #[serde(default)]
     pub record_only: bool,
+    /// Only started on a vehicle of a fleet (`forkmesh up --fleet`): the
+    /// fleet link, whose orders come from the fleet manager.
+    #[serde(default)]
+    pub fleet_only: bool,
     /// Run under SCHED_FIFO at this priority (1-99) where permitted (root,
     /// CAP_SYS_NICE, or systemd's CPUSchedulingPolicy / LimitRTPRIO); where
     /// not, at normal priority with a log line that says so.

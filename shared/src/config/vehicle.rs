@@ -30,6 +30,11 @@ pub struct VehicleConfig {
     /// simulator's renderer use.
     #[serde(default)]
     pub camera: toml::Table,
+    /// The `[fleet]` table: read and validated by the fleet-link crate
+    /// (`fleet_link::FleetConfig`), the vehicle's VDA 5050 identity and its
+    /// manager's Zenoh endpoint.
+    #[serde(default)]
+    pub fleet: toml::Table,
 }
 
 #[derive(Debug, Clone, Deserialize)]
