@@ -6,11 +6,10 @@
 //! and its own checkpoint is consistent; any checkpoint bytes are refused or
 //! resume a layer that behaves so too.
 
-use crate::process::{Deliberative, Resume};
+use crate::core::{Deliberative, State};
 use crate::tasks::TaskPlanner;
 use arbitrary::{Result, Unstructured};
 use shared::fuzz as any;
-use shared::geometry::Pose2;
 use shared::msg::{NOT_A_NODE, SeqState, SequencerState, TaskRequest, name};
 use shared::validate::Validate;
 
@@ -21,16 +20,18 @@ fn layer() -> Deliberative {
 
 const NAMES: [&str; 7] = ["P1", "P2", "pickup", "drop", "home", "", "v3"];
 
-fn drive(u: &mut Unstructured, d: &mut Deliberative) -> Result<Resume> {
+fn drive(u: &mut Unstructured, d: &mut Deliberative) -> Result<State> {
     let mut seq = 0u64;
     let mut state = SequencerState::default();
     for step in 0..u.int_in_range(1..=40u64)? {
         if u.ratio(1, 3)? {
-            d.pose = Some(Pose2::new(
-                any::num(u, -5.0, 35.0)?,
-                any::num(u, -5.0, 25.0)?,
-                any::num(u, -4.0, 4.0)?,
-            ));
+            d.on_pose(&shared::msg::Pose {
+                x_m: any::num(u, -5.0, 35.0)?,
+                y_m: any::num(u, -5.0, 25.0)?,
+                theta_rad: any::num(u, -4.0, 4.0)?,
+                valid: true,
+                ..Default::default()
+            });
         }
         if u.ratio(1, 4)? {
             seq += 1;
@@ -73,7 +74,7 @@ fn drive(u: &mut Unstructured, d: &mut Deliberative) -> Result<Resume> {
             panic!("the deliberative layer published a plan readers refuse ({e}): {p:?}");
         }
     }
-    let r = d.resume_point();
+    let r = d.state().clone();
     if let Err(e) = shared::checkpoint::Consistent::check(&r) {
         panic!("the deliberative layer's own checkpoint is refused on restart ({e}): {r:?}");
     }
@@ -89,9 +90,8 @@ pub fn inputs(u: &mut Unstructured) -> Result<()> {
 /// or a layer resumed from them behaves as above.
 pub fn checkpoint(u: &mut Unstructured) -> Result<()> {
     let bytes = shared::fuzz::checkpoint_bytes(u, 600, |u| drive(u, &mut layer()))?;
-    if let Ok(r) = shared::checkpoint::decode::<Resume>(&bytes) {
-        let mut d = layer();
-        d.resume_from(r);
+    if let Ok(r) = shared::checkpoint::decode::<State>(&bytes) {
+        let mut d = Deliberative::resume(layer().planner, r);
         drive(u, &mut d)?;
     }
     Ok(())
