@@ -69,7 +69,9 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         core.answered_up_to(r.seq);
     }
     let mut last: Option<(Plan, Instant)> = None;
-    while mesh.sleep(Duration::from_millis(50)) {
+    // The first pass at once, then every period: a successor publishes
+    // its first output without waiting a period first.
+    loop {
         if let Some(p) = poses.latest()? {
             core.on_pose(&p);
         }
@@ -92,6 +94,9 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         } else if let Some((plan, at)) = last.as_mut().filter(|(_, at)| at.elapsed() >= REPEAT) {
             plans.publish(*plan)?;
             *at = Instant::now();
+        }
+        if !mesh.sleep(Duration::from_millis(50)) {
+            break;
         }
     }
     Ok(())

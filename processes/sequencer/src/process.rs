@@ -117,7 +117,9 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let refresh_ns = cfg.safety.command_refresh_ms.saturating_mul(1_000_000);
     let command_deadline_ns = cfg.safety.command_deadline_ms.saturating_mul(1_000_000);
     let mut pose_stamp: Option<u64> = None;
-    while mesh.sleep(PERIOD) {
+    // The first pass at once, then every period: a successor publishes
+    // its first output without waiting a period first.
+    loop {
         plan = plans.latest()?.or(plan);
         action = status.latest()?.or(action);
         veh = vehicle.latest()?.or(veh);
@@ -185,6 +187,9 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
             seq += 1;
             last_state_ns = now;
             states.publish(core.message(now, seq))?;
+        }
+        if !mesh.sleep(PERIOD) {
+            break;
         }
     }
     Ok(())
