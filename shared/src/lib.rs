@@ -1,6 +1,11 @@
-//! Layer: all. The contracts that two or more forkmesh processes share: message
-//! types and their topics, configuration, the monotonic clock, geometry, the
-//! vehicle model and the device protocol codecs (used by drivers and emulators).
+//! Layer: all. What two or more forkmesh processes share: the contracts
+//! (message types and their topics, from the contracts crate, re-exported as
+//! [`msg`] and [`topics`]), configuration, the monotonic clock, the ports,
+//! geometry and the vehicle model. The device protocol codecs and the serial
+//! line (feature `devices`), latency statistics (`stats`) and the log files
+//! (`logging`) are compiled only by the crates that turn them on.
+
+pub use contracts::{msg, topics};
 
 pub mod checkpoint;
 pub mod clock;
@@ -11,13 +16,15 @@ pub mod fuzz;
 pub mod geometry;
 pub mod ipc;
 pub mod lock;
+#[cfg(feature = "logging")]
 pub mod logging;
 pub mod map;
 pub mod model;
-pub mod msg;
+#[cfg(feature = "devices")]
 pub mod protocol;
 pub mod rt;
+#[cfg(feature = "devices")]
 pub mod serial;
+#[cfg(feature = "stats")]
 pub mod stats;
-pub mod topics;
 pub mod validate;

@@ -1,6 +1,7 @@
 //! What comes from the environment is checked before it is used:
 //! `FORKMESH_PREFIX` before anything is created or removed with it, and
-//! every `FORKMESH_SET` entry is said in the log or refused.
+//! every `FORKMESH_SET` entry is said in the log or refused. And what a
+//! process is built from: it compiles only what it uses (`cargo tree`).
 
 use harness::TestMesh;
 
@@ -56,4 +57,73 @@ fn forkmesh_set_entries_are_reported_and_unknown_files_refused() {
     let log = t.log("clean");
     assert!(!out.success(), "{log}");
     assert!(log.contains("vehicel"), "{log}");
+}
+
+/// The crates of `package`'s normal dependency tree, by name in the order
+/// `cargo tree --offline` prints them (the package first), as resolved for
+/// that package alone.
+fn cargo_tree(package: &str, more: &[&str]) -> Vec<String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = std::process::Command::new(cargo)
+        .current_dir(harness::repo_root())
+        .args(["tree", "--offline", "-e", "normal", "--prefix", "none"])
+        .args(["--format", "{p}", "-p", package])
+        .args(more)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "cargo tree -p {package}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .map(str::to_string)
+        .collect()
+}
+
+/// Issue 13: the sequencer and the deliberative layer (and the other
+/// processes that talk to no device) compile neither the device codecs'
+/// crates (serialport, rmodbus), nor the latency statistics (hdrhistogram),
+/// nor the log files' subscriber: shared's features `devices`, `stats` and
+/// `logging` are off for them. A driver, which turns `devices` on, shows
+/// that the check sees these crates where they are.
+#[test]
+fn processes_that_talk_to_no_device_compile_no_device_codec() {
+    const NOT_FOR_THEM: [&str; 4] = [
+        "serialport",
+        "rmodbus",
+        "hdrhistogram",
+        "tracing-subscriber",
+    ];
+    for package in [
+        "forkmesh-sequencer",
+        "forkmesh-deliberative",
+        "forkmesh-supervisor",
+        "forkmesh-action",
+        "forkmesh-contracts",
+    ] {
+        let deps = cargo_tree(package, &[]);
+        assert!(deps.iter().any(|d| d == "iceoryx2"), "{package}: {deps:?}");
+        let found: Vec<_> = NOT_FOR_THEM
+            .iter()
+            .filter(|c| deps.iter().any(|d| d == *c))
+            .collect();
+        assert!(found.is_empty(), "{package} compiles {found:?}");
+    }
+    let lrf = cargo_tree("forkmesh-lrf", &[]);
+    for c in ["serialport", "rmodbus", "hdrhistogram"] {
+        assert!(
+            lrf.iter().any(|d| d == c),
+            "forkmesh-lrf: no {c} in {lrf:?}"
+        );
+    }
+    // The contracts crate depends on iceoryx2 and serde only (and serde's
+    // helper for the scan's 682 ranges).
+    let direct = cargo_tree("forkmesh-contracts", &["--depth", "1"]);
+    assert_eq!(
+        direct,
+        ["forkmesh-contracts", "iceoryx2", "serde", "serde-big-array"]
+    );
 }

@@ -353,7 +353,7 @@ fn malformed_samples_on_every_topic_leave_the_mesh_up() {
             .drain()
             .unwrap()
             .into_iter()
-            .find(|s| SeqState::from_u8(s.state) == SeqState::PathTracking)
+            .find(|s| SeqState::try_from(s.state) == Ok(SeqState::PathTracking))
     });
     assert!(moving.is_some(), "the task never ran\n{}", t.logs());
 }

@@ -177,7 +177,7 @@ fn tasks_from_the_command_line_are_checked_run_and_cancelled() {
             .drain()
             .unwrap()
             .into_iter()
-            .find(|s| SeqState::from_u8(s.state) == SeqState::PathTracking)
+            .find(|s| SeqState::try_from(s.state) == Ok(SeqState::PathTracking))
     });
     assert!(moving.is_some(), "the task never ran\n{}", t.logs());
     let (ok, text) = run(&["task", "--cancel"]);
@@ -187,7 +187,7 @@ fn tasks_from_the_command_line_are_checked_run_and_cancelled() {
             .drain()
             .unwrap()
             .into_iter()
-            .find(|s| SeqState::from_u8(s.state) == SeqState::Idle)
+            .find(|s| SeqState::try_from(s.state) == Ok(SeqState::Idle))
     });
     assert!(
         idle.is_some(),
@@ -288,7 +288,7 @@ fn people_crossing_the_way_are_waited_for_not_replanned_round() {
         }
         let mut found = None;
         for s in states.drain().unwrap() {
-            let state = SeqState::from_u8(s.state);
+            let state = SeqState::try_from(s.state).expect("a checked sample names a state");
             if seen.last() != Some(&state) {
                 seen.push(state);
             }

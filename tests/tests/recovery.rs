@@ -157,8 +157,8 @@ fn kill_during(
 }
 
 fn travelling_loaded(s: &SequencerState, v: f64) -> bool {
-    SeqState::from_u8(s.state) == SeqState::PathTracking
-        && StepKind::from_u8(s.step_kind) == StepKind::Travel
+    SeqState::try_from(s.state) == Ok(SeqState::PathTracking)
+        && StepKind::try_from(s.step_kind) == Ok(StepKind::Travel)
         && s.step_index >= 4
         && v > 0.3
 }
@@ -176,7 +176,7 @@ fn the_plc_bridge_killed_while_carrying_the_pallet() {
 #[test]
 fn the_nav200_driver_killed_while_driving_to_the_pallet() {
     kill_during("rec_nav200", "nav200", false, |s, v| {
-        SeqState::from_u8(s.state) == SeqState::PathTracking && s.step_index == 0 && v > 0.2
+        SeqState::try_from(s.state) == Ok(SeqState::PathTracking) && s.step_index == 0 && v > 0.2
     });
 }
 
@@ -188,14 +188,14 @@ fn the_laser_driver_killed_while_travelling() {
 #[test]
 fn the_camera_killed_while_it_measures_the_pallet() {
     kill_during("rec_camera", "camera", false, |s, _| {
-        SeqState::from_u8(s.state) == SeqState::Measuring
+        SeqState::try_from(s.state) == Ok(SeqState::Measuring)
     });
 }
 
 #[test]
 fn the_sequencer_killed_while_engaging_resumes_from_its_checkpoint() {
     kill_during("rec_sequencer", "sequencer", false, |s, _| {
-        SeqState::from_u8(s.state) == SeqState::Engaging
+        SeqState::try_from(s.state) == Ok(SeqState::Engaging)
     });
 }
 

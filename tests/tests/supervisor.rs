@@ -188,7 +188,7 @@ fn a_process_that_crashes_at_every_start_ends_in_a_safe_stop_not_a_storm() {
     }
     let broken = last.rows().iter().find(|r| r.name() == "broken").unwrap();
     assert_eq!(broken.restarts, 4, "restarts went on after the safe stop");
-    assert_eq!(ProcState::from_u8(broken.state), ProcState::BackingOff);
+    assert_eq!(ProcState::try_from(broken.state), Ok(ProcState::BackingOff));
     assert!(last.safe_stop, "the supervisor must keep saying so");
     assert!(
         t.wait_exit("up", Duration::ZERO).is_none(),

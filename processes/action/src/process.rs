@@ -681,7 +681,10 @@ pub fn goal_of(c: &shared::msg::ActionCommand) -> anyhow::Result<ActionGoal> {
         direction::BACKWARD => Some(Direction::Backward),
         _ => None,
     };
-    Ok(match ActionMode::from_u8(c.mode) {
+    // Decode, don't default: an unknown mode refuses the command (counted
+    // with the other refusals), it never reads as Idle.
+    let mode = ActionMode::try_from(c.mode).map_err(|e| anyhow::anyhow!("mode: {e}"))?;
+    Ok(match mode {
         ActionMode::Idle => ActionGoal::Idle,
         ActionMode::Configuration => ActionGoal::Configuration {
             goal,
@@ -910,8 +913,8 @@ fn run_loop(
             step_id: took.running.step_id,
             mode: took.running.mode,
             reached: st.reached,
-            vp: st.reached && ActionMode::from_u8(took.running.mode) == ActionMode::Avoid,
-            fvp: st.reached && ActionMode::from_u8(took.running.mode) == ActionMode::Path,
+            vp: st.reached && ActionMode::try_from(took.running.mode) == Ok(ActionMode::Avoid),
+            fvp: st.reached && ActionMode::try_from(took.running.mode) == Ok(ActionMode::Path),
             ob: st.ob,
             blocked: st.blocked,
             stale_pose: st.stale_pose,
@@ -1012,9 +1015,9 @@ impl Commands {
             match goal_of(&c).and_then(|goal| core.command_with(&goal, limits_of(&c))) {
                 Ok(()) => {
                     tracing::info!(
-                        "action command {}: {:?}",
+                        "action command {}: {}",
                         c.seq,
-                        shared::msg::ActionMode::from_u8(c.mode)
+                        shared::msg::ActionMode::label_of(c.mode)
                     );
                     core.set_command_deadline(Some(command_deadline(&c, self.deadline_ns, now)));
                     self.running = c;

@@ -11,12 +11,12 @@ use shared::msg::{Plan, PlanStatus, StepKind};
 /// not running (idle, done, cancelled, failed) or has no engage step, so that
 /// the camera keeps the id it has.
 pub fn engage_tag(plan: &Plan) -> Option<u32> {
-    if PlanStatus::from_u8(plan.status) != PlanStatus::Active {
+    if PlanStatus::try_from(plan.status) != Ok(PlanStatus::Active) {
         return None;
     }
     plan.steps()
         .iter()
-        .find(|s| StepKind::from_u8(s.kind) == StepKind::Engage)
+        .find(|s| StepKind::try_from(s.kind) == Ok(StepKind::Engage))
         .map(|s| s.tag_id)
         .filter(|&id| id < TAG36H11_IDS)
 }

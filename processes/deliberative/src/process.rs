@@ -329,7 +329,7 @@ impl Deliberative {
                 self.changed = true;
             }
         }
-        if SeqState::from_u8(s.state) == SeqState::Failed
+        if SeqState::try_from(s.state) == Ok(SeqState::Failed)
             && self.status == PlanStatus::Active
             && self.running.as_ref().is_some_and(|r| r.id == s.task_id)
         {

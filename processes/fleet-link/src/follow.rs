@@ -163,8 +163,8 @@ impl Follower {
         }
         if w.task_id == Some(p.task_id)
             && matches!(
-                PlanStatus::from_u8(p.status),
-                PlanStatus::Failed | PlanStatus::Cancelled
+                PlanStatus::try_from(p.status),
+                Ok(PlanStatus::Failed | PlanStatus::Cancelled)
             )
         {
             let why = format!("the task failed: {}", msg::text(&p.reason));
@@ -186,7 +186,7 @@ impl Follower {
         if s.task_id != id || p.task_id != id {
             return;
         }
-        if SeqState::from_u8(s.state) == SeqState::Failed {
+        if SeqState::try_from(s.state) == Ok(SeqState::Failed) {
             let why = format!("the sequencer failed: {}", msg::text(&s.reason));
             self.fail(why);
             return;

@@ -429,7 +429,9 @@ fn run_one(
             status = Some(s);
         }
         if let Some(s) = fsm.latest()? {
-            state = SeqState::from_u8(s.state);
+            // A state byte that names nothing (never from a checked
+            // port) keeps the last known state.
+            state = SeqState::try_from(s.state).unwrap_or(state);
         }
         if let Some(c) = commands.latest()? {
             last_cmd_ns = last_cmd_ns.max(c.stamp_ns);

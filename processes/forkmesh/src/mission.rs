@@ -350,8 +350,8 @@ fn transition_line(seen: Option<u64>, s: &SequencerState) -> Option<String> {
     use shared::msg::SeqState;
     Some(format!(
         "{} -> {}: {}",
-        SeqState::from_u8(s.previous).label(),
-        SeqState::from_u8(s.state).label(),
+        SeqState::label_of(s.previous),
+        SeqState::label_of(s.state),
         shared::msg::text(&s.reason)
     ))
 }
@@ -486,7 +486,7 @@ fn progress_line(t_s: f64, rec: &Recorder) -> String {
         "{t_s:6.1} s  {:<21} step {}/{steps} {:<7} task {}/{total}  v {v:5.2} m/s  fork {fork:4.2} m  {}  left {:5.1} m  replans {}  collisions {}",
         rec.seq_state().label(),
         u32::from(s.step_index) + 1,
-        StepKind::from_u8(s.step_kind).label(),
+        StepKind::label_of(s.step_kind),
         s.task_id,
         if loaded { "loaded" } else { "empty " },
         s.distance_left_m,

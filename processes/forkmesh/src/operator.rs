@@ -62,7 +62,7 @@ pub fn task(args: TaskArgs) -> Result<()> {
                 println!(
                     "{reason}: task {} {} ({} queued)",
                     p.task_id,
-                    msg::PlanStatus::from_u8(p.status).label(),
+                    msg::PlanStatus::label_of(p.status),
                     p.queued
                 );
                 return Ok(());

@@ -59,7 +59,7 @@ pub fn status(args: StatusArgs) -> Result<()> {
             .iter()
             .map(|r| {
                 serde_json::json!({
-                    "name": r.name(), "pid": r.pid, "state": ProcState::from_u8(r.state).label(), "ready": r.ready,
+                    "name": r.name(), "pid": r.pid, "state": ProcState::label_of(r.state), "ready": r.ready,
                     "uptime_s": if r.started_ns > 0 { (now.saturating_sub(r.started_ns)) as f64 * 1e-9 } else { 0.0 },
                     "restarts": r.restarts, "last_exit_code": r.last_exit_code, "last_signal": r.last_signal,
                     "heartbeat_age_ms": if r.heartbeat_age_ms == u32::MAX { None } else { Some(r.heartbeat_age_ms) },
@@ -115,7 +115,7 @@ pub fn status(args: StatusArgs) -> Result<()> {
             } else {
                 "-".into()
             },
-            ProcState::from_u8(r.state).label(),
+            ProcState::label_of(r.state),
             uptime,
             r.restarts,
             exit,

@@ -142,9 +142,9 @@ pub fn watch(args: WatchArgs) -> Result<()> {
                     let stop = shared::msg::ProtectiveStop::try_from(s.protective)
                         .map_or("?", |p| p.label());
                     format!(
-                        "command {} {:?} reached {} ob {} blocked {} protective: {stop}{}",
+                        "command {} {} reached {} ob {} blocked {} protective: {stop}{}",
                         s.command_seq,
-                        shared::msg::ActionMode::from_u8(s.mode),
+                        shared::msg::ActionMode::label_of(s.mode),
                         s.reached,
                         s.ob,
                         s.blocked,

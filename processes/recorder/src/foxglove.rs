@@ -258,8 +258,9 @@ pub fn plan(p: &Plan, wall_ns: u64) -> Native {
             .map(|i| json!({ "x": step.via_x_m[i], "y": step.via_y_m[i], "z": 0.0 }))
             .collect();
         points.push(json!({ "x": step.goal_x_m, "y": step.goal_y_m, "z": 0.0 }));
-        let kind = StepKind::try_from(step.kind).unwrap_or(StepKind::None);
-        let c = if kind == StepKind::Travel {
+        // Drawn as recorded: a kind byte that names nothing is labelled "?".
+        let kind = StepKind::try_from(step.kind);
+        let c = if kind == Ok(StepKind::Travel) {
             color(0.2, 0.4, 1.0, 1.0)
         } else {
             color(1.0, 0.6, 0.1, 1.0)
@@ -280,7 +281,7 @@ pub fn plan(p: &Plan, wall_ns: u64) -> Native {
             "font_size": 14.0,
             "scale_invariant": true,
             "color": color(1.0, 1.0, 1.0, 1.0),
-            "text": kind.label(),
+            "text": StepKind::label_of(step.kind),
         }));
     }
     Native {

@@ -112,6 +112,10 @@ pub struct Sequencer {
     fault: Option<FaultCause>,
     /// The PLC has been ready (armed) at least once.
     seen_ready: bool,
+    /// Plans refused because their status byte names no status (counted once
+    /// per revision), and the revision refused last.
+    refused_plans: u64,
+    refused_revision: Option<u32>,
     /// Since when some input is stale.
     stale_since: Option<u64>,
     /// The operator pressed reset (seen, not yet acted on).
@@ -252,6 +256,8 @@ impl Sequencer {
             missed_engagements: 0,
             fault: None,
             seen_ready: false,
+            refused_plans: 0,
+            refused_revision: None,
             stale_since: None,
             reset_pressed: false,
             paused_by_operator: false,
@@ -262,6 +268,11 @@ impl Sequencer {
             now_ns: 0,
             resuming: false,
         }
+    }
+
+    /// Plans refused so far: their status byte named no status.
+    pub fn refused_plans(&self) -> u64 {
+        self.refused_plans
     }
 
     pub fn state(&self) -> SeqState {
@@ -302,6 +313,12 @@ impl Sequencer {
     /// Go on from a predecessor's checkpoint: the running step starts again
     /// from where the vehicle is once the plan of that revision arrives.
     pub fn resume_from(&mut self, r: &Resume) {
+        // The loader checks a checkpoint (see `Consistent`); one whose state
+        // names nothing is not resumed from, whoever hands it here.
+        let Ok(state) = SeqState::try_from(r.state) else {
+            tracing::warn!("checkpoint refused: state byte {} names no state", r.state);
+            return;
+        };
         self.task_id = r.task_id;
         self.revision = r.revision;
         self.step_index = r.step_index;
@@ -333,7 +350,6 @@ impl Sequencer {
         // commands after its last checkpoint.
         self.command.seq = r.command_seq.saturating_add(RESUME_SEQ_GAP);
         self.paused_by_operator = r.paused_by_operator;
-        let state = SeqState::from_u8(r.state);
         if r.fault_safety {
             // A fault held before the restart is held still: only a reset clears it.
             self.fault = Some(FaultCause::Safety);
@@ -460,9 +476,24 @@ impl Sequencer {
     }
 
     fn on_plan(&mut self, plan: &Plan, now_ns: u64) {
+        // Decode, don't default: a plan whose status names nothing is not
+        // acted on (not read as Idle); the running one goes on.
+        let Ok(status) = PlanStatus::try_from(plan.status) else {
+            if self.refused_revision != Some(plan.revision) {
+                self.refused_revision = Some(plan.revision);
+                self.refused_plans += 1;
+                tracing::warn!(
+                    "plan revision {} refused: status byte {} names no status ({} so far)",
+                    plan.revision,
+                    plan.status,
+                    self.refused_plans
+                );
+            }
+            return;
+        };
         self.revision = plan.revision;
         let held = matches!(self.state, SeqState::Fault | SeqState::Paused);
-        match PlanStatus::from_u8(plan.status) {
+        match status {
             PlanStatus::Active => {
                 let same_task = plan.task_id == self.task_id;
                 self.plan = Some(*plan);
@@ -542,7 +573,7 @@ impl Sequencer {
             self.step_started_ns = now_ns;
             if self
                 .current
-                .is_some_and(|s| StepKind::from_u8(s.kind) == StepKind::Engage)
+                .is_some_and(|s| StepKind::try_from(s.kind) == Ok(StepKind::Engage))
             {
                 self.engage_goal = None;
             }
@@ -554,7 +585,16 @@ impl Sequencer {
             self.go(SeqState::Idle, format!("task {} completed", self.task_id));
             return;
         };
-        let kind = StepKind::from_u8(step.kind);
+        let Ok(kind) = StepKind::try_from(step.kind) else {
+            // A step of no known kind cannot be run: the task fails (the
+            // deliberative layer's plans never carry one).
+            let why = format!(
+                "step {}: kind byte {} names no kind",
+                self.step_index, step.kind
+            );
+            self.fail(now_ns, why);
+            return;
+        };
         let label = format!("{why}; step {} {}", self.step_index, kind.label());
         match kind {
             StepKind::Travel => {
@@ -761,7 +801,7 @@ impl Sequencer {
             return;
         };
         if now.saturating_sub(self.step_started_ns) as f64 * 1e-9 > self.p.step_timeout_s {
-            let kind = StepKind::from_u8(step.kind).label();
+            let kind = StepKind::label_of(step.kind);
             self.fail(now, format!("step {} ({kind}) timed out", self.step_index));
             return;
         }
@@ -805,7 +845,7 @@ impl Sequencer {
                 let engage_index = self.step_index.saturating_sub(1);
                 let is_engage = self
                     .step_at(engage_index)
-                    .is_some_and(|s| StepKind::from_u8(s.kind) == StepKind::Engage);
+                    .is_some_and(|s| StepKind::try_from(s.kind) == Ok(StepKind::Engage));
                 let approach = self.step_at(engage_index.saturating_sub(1));
                 if !is_engage || self.engage_attempts > self.p.engage_retries {
                     self.fail(
@@ -836,7 +876,7 @@ impl Sequencer {
                 tracing::warn!("missed engagement: backing out to measure again");
                 self.start_step(now, true, "missed engagement: no load on the fork".into());
             }
-            (false, true) if StepKind::from_u8(step.kind) == StepKind::Lower => {
+            (false, true) if StepKind::try_from(step.kind) == Ok(StepKind::Lower) => {
                 self.fail(now, "the load did not come off the fork".into());
             }
             _ => {
@@ -1421,8 +1461,41 @@ mod tests {
         }
 
         fn mode(&self) -> ActionMode {
-            ActionMode::from_u8(self.cmd.mode)
+            ActionMode::try_from(self.cmd.mode).expect("the sequencer commands known modes")
         }
+    }
+
+    #[test]
+    fn a_plan_whose_status_names_nothing_is_refused_counted_once_and_not_read_as_idle() {
+        let mut r = Run::new(plan(1, 1, &[straight()]));
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        // Revision 2 with status byte 9: refused; path tracking goes on.
+        r.plan = plan(2, 1, &[straight()]);
+        r.plan.status = 9;
+        r.tick(None);
+        r.tick(None);
+        assert_eq!(r.sq.refused_plans(), 1);
+        assert_eq!(r.sq.state(), SeqState::PathTracking);
+        assert_eq!(r.mode(), ActionMode::Path);
+        // The next good revision is taken.
+        r.plan = plan(3, 1, &[straight()]);
+        r.plan.status = PlanStatus::Cancelled as u8;
+        r.tick(None);
+        assert_eq!(r.sq.refused_plans(), 1);
+        assert_ne!(r.sq.state(), SeqState::PathTracking);
+    }
+
+    #[test]
+    fn a_step_whose_kind_names_nothing_fails_the_task() {
+        let mut bad = straight();
+        bad.kind = 42;
+        let mut r = Run::new(plan(1, 1, &[bad]));
+        r.tick(None);
+        assert_eq!(r.sq.state(), SeqState::Failed);
+        // It stands: a fork command that holds the step's fork height.
+        assert_eq!(r.mode(), ActionMode::Fork);
+        assert_eq!(r.cmd.fork_m, 0.05);
     }
 
     #[test]
@@ -1433,7 +1506,7 @@ mod tests {
         let states: Vec<_> = out
             .transitions
             .iter()
-            .map(|t| SeqState::from_u8(t.state))
+            .map(|t| SeqState::try_from(t.state).expect("a known state"))
             .collect();
         assert_eq!(states, [SeqState::Planning, SeqState::PathTracking]);
         // Path tracking from where the vehicle is through the via points ahead.

@@ -97,7 +97,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
                 "resuming task {} at step {} ({}) from {}",
                 r.task_id,
                 r.step_index,
-                shared::msg::SeqState::from_u8(r.state).label(),
+                shared::msg::SeqState::label_of(r.state),
                 checkpoint.path().display()
             );
             core.resume_from(&r);

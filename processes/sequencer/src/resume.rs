@@ -31,7 +31,8 @@ fn height(h: f64) -> bool {
 
 impl Consistent for Resume {
     fn check(&self) -> Result<(), String> {
-        SeqState::try_from(self.state).map_err(|b| format!("state byte {b} names no state"))?;
+        SeqState::try_from(self.state)
+            .map_err(|u| format!("state byte {} names no state", u.byte))?;
         // One past the last is where a finished task stands.
         if self.step_index > MAX_STEPS {
             return Err(format!(
@@ -50,7 +51,7 @@ impl Consistent for Resume {
         }
         for (i, &(kind, dir, goal, fork, _)) in self.extra.iter().enumerate() {
             StepKind::try_from(kind)
-                .map_err(|b| format!("recovery step {i}: kind byte {b} names no kind"))?;
+                .map_err(|u| format!("recovery step {i}: kind byte {} names no kind", u.byte))?;
             if ![direction::AUTO, direction::FORWARD, direction::BACKWARD].contains(&dir) {
                 return Err(format!("recovery step {i}: direction byte {dir}"));
             }

@@ -153,6 +153,7 @@ pub enum Parity {
     Odd,
 }
 
+#[cfg(feature = "devices")]
 impl From<Parity> for serialport::Parity {
     fn from(p: Parity) -> Self {
         match p {

@@ -17,9 +17,9 @@ fn bool_offsets<T: Validate>() -> Vec<usize> {
         .collect()
 }
 
-/// `pub x: bool,` fields of `pub struct name` in msg.rs.
+/// `pub x: bool,` fields of `pub struct name` in the contracts' msg.rs.
 fn bools_in_source(name: &str) -> usize {
-    let src = include_str!("../msg.rs");
+    let src = include_str!("../../contracts/src/msg.rs");
     let start = src
         .find(&format!("pub struct {name} {{"))
         .unwrap_or_else(|| panic!("struct {name} not in msg.rs"));
@@ -106,37 +106,6 @@ fn every_enum_byte_round_trips_and_unknown_bytes_are_errors() {
     case::<StepKind>(7);
     case::<PlanStatus>(5);
     case::<SeqState>(16);
-}
-
-impl From<CommandMode> for u8 {
-    fn from(v: CommandMode) -> u8 {
-        v as u8
-    }
-}
-impl From<ProcState> for u8 {
-    fn from(v: ProcState) -> u8 {
-        v as u8
-    }
-}
-impl From<ActionMode> for u8 {
-    fn from(v: ActionMode) -> u8 {
-        v as u8
-    }
-}
-impl From<StepKind> for u8 {
-    fn from(v: StepKind) -> u8 {
-        v as u8
-    }
-}
-impl From<PlanStatus> for u8 {
-    fn from(v: PlanStatus) -> u8 {
-        v as u8
-    }
-}
-impl From<SeqState> for u8 {
-    fn from(v: SeqState) -> u8 {
-        v as u8
-    }
 }
 
 /// What the processes publish by default is valid.

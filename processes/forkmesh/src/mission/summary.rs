@@ -125,9 +125,9 @@ pub fn kinematic_bound_s(p: &Plan, l: &Limits) -> Option<f64> {
     let motion: f64 = p
         .steps()
         .iter()
-        .map(|s| match StepKind::from_u8(s.kind) {
-            StepKind::Travel => rest_to_rest_s(s.length_m, l.v_max_mps, l.accel_mps2),
-            StepKind::Engage | StepKind::Place | StepKind::Retreat => {
+        .map(|s| match StepKind::try_from(s.kind) {
+            Ok(StepKind::Travel) => rest_to_rest_s(s.length_m, l.v_max_mps, l.accel_mps2),
+            Ok(StepKind::Engage | StepKind::Place | StepKind::Retreat) => {
                 rest_to_rest_s(s.length_m, l.v_dock_mps.min(l.v_max_mps), l.accel_mps2)
             }
             _ => 0.0,
@@ -341,7 +341,11 @@ impl Recorder {
     }
 
     pub fn plan(&mut self, p: &Plan, t_s: f64) {
-        let status = PlanStatus::from_u8(p.status);
+        let Ok(status) = PlanStatus::try_from(p.status) else {
+            // A status byte that names nothing is not recorded (a checked
+            // port never hands one out).
+            return;
+        };
         if status == PlanStatus::Active {
             self.active_since_s.get_or_insert(t_s);
         }
@@ -410,6 +414,11 @@ impl Recorder {
     }
 
     pub fn sequencer(&mut self, s: &SequencerState, t_s: f64) {
+        if SeqState::try_from(s.state).is_err() {
+            // A state byte that names nothing is not recorded (a checked port
+            // never hands one out), so the recorded state is always known.
+            return;
+        }
         if let Some(r) = self
             .tasks
             .iter_mut()
@@ -430,7 +439,7 @@ impl Recorder {
                 push_trace(
                     &mut self.trace,
                     TraceEntry {
-                        state: SeqState::from_u8(s.previous).label(),
+                        state: SeqState::label_of(s.previous),
                         t_s,
                         cause: "(transition not seen)".into(),
                     },
@@ -439,7 +448,7 @@ impl Recorder {
             push_trace(
                 &mut self.trace,
                 TraceEntry {
-                    state: SeqState::from_u8(s.state).label(),
+                    state: SeqState::label_of(s.state),
                     t_s,
                     cause: msg::text(&s.reason).to_string(),
                 },
@@ -498,9 +507,12 @@ impl Recorder {
         self.vehicle = Some(*v);
     }
 
+    /// The sequencer's last state; Idle (its start state) before its first
+    /// sample.
     pub fn seq_state(&self) -> SeqState {
         self.state
-            .map_or(SeqState::Idle, |s| SeqState::from_u8(s.state))
+            .and_then(|s| SeqState::try_from(s.state).ok())
+            .unwrap_or(SeqState::Idle)
     }
 
     pub fn last_plan(&self) -> Option<&Plan> {
@@ -597,7 +609,7 @@ impl Recorder {
         if let Some(p) = self
             .plan
             .as_ref()
-            .filter(|p| PlanStatus::from_u8(p.status) == PlanStatus::Failed)
+            .filter(|p| PlanStatus::try_from(p.status) == Ok(PlanStatus::Failed))
         {
             return Some(End::Failed(format!(
                 "plan of task {}: {}",
@@ -608,7 +620,7 @@ impl Recorder {
         if let Some(s) = self
             .state
             .as_ref()
-            .filter(|s| SeqState::from_u8(s.state) == SeqState::Failed)
+            .filter(|s| SeqState::try_from(s.state) == Ok(SeqState::Failed))
         {
             return Some(End::Failed(format!(
                 "sequencer, task {} step {}: {}",
@@ -695,7 +707,7 @@ pub fn ratio(time_s: f64, lower_bound_s: f64) -> Option<f64> {
 fn travel_paths(p: &Plan) -> Vec<PlannedPath> {
     p.steps()
         .iter()
-        .filter(|s| StepKind::from_u8(s.kind) == StepKind::Travel)
+        .filter(|s| StepKind::try_from(s.kind) == Ok(StepKind::Travel))
         .map(|s| {
             let n = usize::from(s.via_count).min(msg::MAX_VIA_POINTS);
             let mut points: Vec<[f64; 2]> = (0..n).map(|i| [s.via_x_m[i], s.via_y_m[i]]).collect();

@@ -1,5 +1,5 @@
 //! Every service name and its payload type, declared once. A process never
-//! spells a service name itself; it passes one of these to [`crate::ipc`].
+//! spells a service name itself; it passes one of these to `shared::ipc`.
 
 use crate::msg::*;
 use std::marker::PhantomData;

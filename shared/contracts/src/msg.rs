@@ -159,25 +159,13 @@ pub struct VehicleState {
     pub rearm_hold: bool,
 }
 
-/// Who produced a motor command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum CommandMode {
-    Idle = 0,
-    Manual = 1,
-    Auto = 2,
-}
-
-impl TryFrom<u8> for CommandMode {
-    /// The byte that names no mode.
-    type Error = u8;
-    fn try_from(v: u8) -> Result<Self, u8> {
-        Ok(match v {
-            0 => Self::Idle,
-            1 => Self::Manual,
-            2 => Self::Auto,
-            _ => return Err(v),
-        })
+byte_enum! {
+    /// Who produced a motor command.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum CommandMode {
+        Idle = 0 => "idle",
+        Manual = 1 => "manual",
+        Auto = 2 => "auto",
     }
 }
 
@@ -279,7 +267,7 @@ pub const FRAME_WIDTH: usize = 640;
 pub const FRAME_HEIGHT: usize = 480;
 
 /// sim/frame: one grey camera image, about 300 KB: the mesh's largest payload.
-/// Written in place in shared memory ([`crate::ipc::Pub::publish_in_place`]),
+/// Written in place in shared memory (`shared::ipc::Pub::publish_in_place`),
 /// never copied on the way.
 #[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
 #[type_name("forkmesh::Frame")]
@@ -318,56 +306,21 @@ pub struct Pallet {
 /// Most processes one supervisor reports on.
 pub const MAX_PROCESSES: usize = 16;
 
-/// What a supervised process is doing ([`ProcessStatus::state`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum ProcState {
-    /// Not started yet (waiting for what it depends on).
-    Waiting = 0,
-    /// Started, not ready yet.
-    Starting = 1,
-    Running = 2,
-    /// Exited; restarts after its back-off.
-    BackingOff = 3,
-    /// Not restarted again (temporary, or a transient that exited cleanly).
-    Stopped = 4,
-    /// Being stopped.
-    Stopping = 5,
-}
-
-impl TryFrom<u8> for ProcState {
-    /// The byte that names no state.
-    type Error = u8;
-    fn try_from(v: u8) -> Result<Self, u8> {
-        Ok(match v {
-            0 => Self::Waiting,
-            1 => Self::Starting,
-            2 => Self::Running,
-            3 => Self::BackingOff,
-            4 => Self::Stopped,
-            5 => Self::Stopping,
-            _ => return Err(v),
-        })
-    }
-}
-
-impl ProcState {
-    /// For a sample that passed [`crate::validate`] (every sample a
-    /// [`crate::ipc::Sub`] hands out): its byte is known. An unknown byte
-    /// (only from a value that was never checked) reads as `Waiting`.
-    pub fn from_u8(v: u8) -> Self {
-        Self::try_from(v).unwrap_or(Self::Waiting)
-    }
-
-    pub fn label(self) -> &'static str {
-        match self {
-            Self::Waiting => "waiting",
-            Self::Starting => "starting",
-            Self::Running => "running",
-            Self::BackingOff => "backing-off",
-            Self::Stopped => "stopped",
-            Self::Stopping => "stopping",
-        }
+byte_enum! {
+    /// What a supervised process is doing ([`ProcessStatus::state`]).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum ProcState {
+        /// Not started yet (waiting for what it depends on).
+        Waiting = 0 => "waiting",
+        /// Started, not ready yet.
+        Starting = 1 => "starting",
+        Running = 2 => "running",
+        /// Exited; restarts after its back-off.
+        BackingOff = 3 => "backing-off",
+        /// Not restarted again (temporary, or a transient that exited cleanly).
+        Stopped = 4 => "stopped",
+        /// Being stopped.
+        Stopping = 5 => "stopping",
     }
 }
 
@@ -468,40 +421,18 @@ impl SupervisorStatus {
 /// Most via points an action command carries.
 pub const MAX_VIA_POINTS: usize = 32;
 
-/// Which action module runs ([`ActionCommand::mode`], [`ActionStatus::mode`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum ActionMode {
-    Idle = 0,
-    Configuration = 1,
-    Path = 2,
-    Avoid = 3,
-    /// Stand still and move the fork to `fork_m`.
-    Fork = 4,
-    /// Turn nearly on the spot to face `goal_theta_rad` (a via point behind).
-    Turn = 5,
-}
-
-impl TryFrom<u8> for ActionMode {
-    /// The byte that names no mode.
-    type Error = u8;
-    fn try_from(v: u8) -> Result<Self, u8> {
-        Ok(match v {
-            0 => Self::Idle,
-            1 => Self::Configuration,
-            2 => Self::Path,
-            3 => Self::Avoid,
-            4 => Self::Fork,
-            5 => Self::Turn,
-            _ => return Err(v),
-        })
-    }
-}
-
-impl ActionMode {
-    /// For a checked sample (see [`ProcState::from_u8`]); unknown reads as `Idle`.
-    pub fn from_u8(v: u8) -> Self {
-        Self::try_from(v).unwrap_or(Self::Idle)
+byte_enum! {
+    /// Which action module runs ([`ActionCommand::mode`], [`ActionStatus::mode`]).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum ActionMode {
+        Idle = 0 => "idle",
+        Configuration = 1 => "configuration",
+        Path = 2 => "path",
+        Avoid = 3 => "avoid",
+        /// Stand still and move the fork to `fork_m`.
+        Fork = 4 => "fork",
+        /// Turn nearly on the spot to face `goal_theta_rad` (a via point behind).
+        Turn = 5 => "turn",
     }
 }
 
@@ -548,46 +479,20 @@ pub mod stale_input {
     }
 }
 
-/// Why the action process holds a protective stop ([`ActionStatus::protective`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-#[repr(u8)]
-pub enum ProtectiveStop {
-    #[default]
-    None = 0,
-    /// An input is past its deadline (see [`ActionStatus::stale_inputs`]).
-    Stale = 1,
-    /// Something is in the protective field ahead.
-    FieldFront = 2,
-    /// Something is in the protective field behind (remembered: the laser looks ahead).
-    FieldRear = 3,
-    /// Reversing into space the laser has not seen free lately.
-    RearUnseen = 4,
-}
-
-impl TryFrom<u8> for ProtectiveStop {
-    /// The byte that names no cause.
-    type Error = u8;
-    fn try_from(v: u8) -> Result<Self, u8> {
-        Ok(match v {
-            0 => Self::None,
-            1 => Self::Stale,
-            2 => Self::FieldFront,
-            3 => Self::FieldRear,
-            4 => Self::RearUnseen,
-            _ => return Err(v),
-        })
-    }
-}
-
-impl ProtectiveStop {
-    pub fn label(self) -> &'static str {
-        match self {
-            Self::None => "none",
-            Self::Stale => "stale input",
-            Self::FieldFront => "protective field ahead",
-            Self::FieldRear => "protective field behind",
-            Self::RearUnseen => "way behind not seen",
-        }
+byte_enum! {
+    /// Why the action process holds a protective stop ([`ActionStatus::protective`]).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+    pub enum ProtectiveStop {
+        #[default]
+        None = 0 => "none",
+        /// An input is past its deadline (see [`ActionStatus::stale_inputs`]).
+        Stale = 1 => "stale input",
+        /// Something is in the protective field ahead.
+        FieldFront = 2 => "protective field ahead",
+        /// Something is in the protective field behind (remembered: the laser looks ahead).
+        FieldRear = 3 => "protective field behind",
+        /// Reversing into space the laser has not seen free lately.
+        RearUnseen = 4 => "way behind not seen",
     }
 }
 
@@ -728,59 +633,24 @@ pub const MAX_STEPS: usize = 12;
 /// A via point that is not a node of the map's graph (the start, an approach pose).
 pub const NOT_A_NODE: u16 = u16::MAX;
 
-/// The paper's series of actions for one pallet move.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[repr(u8)]
-pub enum StepKind {
-    None = 0,
-    /// Travel through via points (path tracking / collision avoidance, Figure 7)
-    /// and end in the goal configuration with configuration control.
-    Travel = 1,
-    /// Engage the pallet: configuration control to the pose the camera measures.
-    Engage = 2,
-    /// Raise the fork to take the load.
-    Lift = 3,
-    /// Back out to the goal configuration.
-    Retreat = 4,
-    /// Drive the load into the drop configuration.
-    Place = 5,
-    /// Lower the fork to set the load down.
-    Lower = 6,
-}
-
-impl TryFrom<u8> for StepKind {
-    /// The byte that names no kind.
-    type Error = u8;
-    fn try_from(v: u8) -> Result<Self, u8> {
-        Ok(match v {
-            0 => Self::None,
-            1 => Self::Travel,
-            2 => Self::Engage,
-            3 => Self::Lift,
-            4 => Self::Retreat,
-            5 => Self::Place,
-            6 => Self::Lower,
-            _ => return Err(v),
-        })
-    }
-}
-
-impl StepKind {
-    /// For a checked sample (see [`ProcState::from_u8`]); unknown reads as `None`.
-    pub fn from_u8(v: u8) -> Self {
-        Self::try_from(v).unwrap_or(Self::None)
-    }
-
-    pub fn label(self) -> &'static str {
-        match self {
-            Self::None => "none",
-            Self::Travel => "travel",
-            Self::Engage => "engage",
-            Self::Lift => "lift",
-            Self::Retreat => "retreat",
-            Self::Place => "place",
-            Self::Lower => "lower",
-        }
+byte_enum! {
+    /// The paper's series of actions for one pallet move.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+    pub enum StepKind {
+        None = 0 => "none",
+        /// Travel through via points (path tracking / collision avoidance, Figure 7)
+        /// and end in the goal configuration with configuration control.
+        Travel = 1 => "travel",
+        /// Engage the pallet: configuration control to the pose the camera measures.
+        Engage = 2 => "engage",
+        /// Raise the fork to take the load.
+        Lift = 3 => "lift",
+        /// Back out to the goal configuration.
+        Retreat = 4 => "retreat",
+        /// Drive the load into the drop configuration.
+        Place = 5 => "place",
+        /// Lower the fork to set the load down.
+        Lower = 6 => "lower",
     }
 }
 
@@ -835,51 +705,20 @@ impl Default for PlanStep {
     }
 }
 
-/// What a plan is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[repr(u8)]
-pub enum PlanStatus {
-    /// No task yet.
-    Idle = 0,
-    /// Run it.
-    Active = 1,
-    /// The task was cancelled: stop where you are.
-    Cancelled = 2,
-    /// Every task is done.
-    Done = 3,
-    /// The task failed while running (no route left, engagement failed).
-    Failed = 4,
-}
-
-impl TryFrom<u8> for PlanStatus {
-    /// The byte that names no status.
-    type Error = u8;
-    fn try_from(v: u8) -> Result<Self, u8> {
-        Ok(match v {
-            0 => Self::Idle,
-            1 => Self::Active,
-            2 => Self::Cancelled,
-            3 => Self::Done,
-            4 => Self::Failed,
-            _ => return Err(v),
-        })
-    }
-}
-
-impl PlanStatus {
-    /// For a checked sample (see [`ProcState::from_u8`]); unknown reads as `Idle`.
-    pub fn from_u8(v: u8) -> Self {
-        Self::try_from(v).unwrap_or(Self::Idle)
-    }
-
-    pub fn label(self) -> &'static str {
-        match self {
-            Self::Idle => "idle",
-            Self::Active => "active",
-            Self::Cancelled => "cancelled",
-            Self::Done => "done",
-            Self::Failed => "failed",
-        }
+byte_enum! {
+    /// What a plan is.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+    pub enum PlanStatus {
+        /// No task yet.
+        Idle = 0 => "idle",
+        /// Run it.
+        Active = 1 => "active",
+        /// The task was cancelled: stop where you are.
+        Cancelled = 2 => "cancelled",
+        /// Every task is done.
+        Done = 3 => "done",
+        /// The task failed while running (no route left, engagement failed).
+        Failed = 4 => "failed",
     }
 }
 
@@ -953,92 +792,34 @@ impl Plan {
     }
 }
 
-/// The sequencer's states: Figure 7's four, the pick-and-place steps and the
-/// states around them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum SeqState {
-    Planning = 0,
-    PathTracking = 1,
-    CollisionAvoidance = 2,
-    ConfigurationControl = 3,
-    /// No plan to run.
-    Idle = 4,
-    /// Waiting at the approach pose for the camera's estimate.
-    Measuring = 5,
-    ForkUp = 6,
-    ForkDown = 7,
-    Engaging = 8,
-    Retreating = 9,
-    Placing = 10,
-    /// Bumper, e-stop or PLC trip: held until an operator's reset.
-    Fault = 11,
-    /// Held by the operator or the supervisor's safe stop.
-    Paused = 12,
-    /// Every task done.
-    Done = 13,
-    /// The task cannot go on (see the reason).
-    Failed = 14,
-    /// Turning to face a via point behind before path tracking.
-    Turning = 15,
-}
-
-impl TryFrom<u8> for SeqState {
-    /// The byte that names no state.
-    type Error = u8;
-    fn try_from(v: u8) -> Result<Self, u8> {
-        Self::ALL.get(usize::from(v)).copied().ok_or(v)
-    }
-}
-
-impl SeqState {
-    /// Every state, in the order of its byte.
-    pub const ALL: [SeqState; 16] = {
-        use SeqState::*;
-        [
-            Planning,
-            PathTracking,
-            CollisionAvoidance,
-            ConfigurationControl,
-            Idle,
-            Measuring,
-            ForkUp,
-            ForkDown,
-            Engaging,
-            Retreating,
-            Placing,
-            Fault,
-            Paused,
-            Done,
-            Failed,
-            Turning,
-        ]
-    };
-
-    /// For a checked sample (see [`ProcState::from_u8`]); unknown reads as `Idle`.
-    pub fn from_u8(v: u8) -> Self {
-        Self::try_from(v).unwrap_or(Self::Idle)
-    }
-
-    pub fn label(self) -> &'static str {
-        match self {
-            Self::Planning => "planning",
-            Self::PathTracking => "path-tracking",
-            Self::CollisionAvoidance => "collision-avoidance",
-            Self::ConfigurationControl => "configuration-control",
-            Self::Idle => "idle",
-            Self::Measuring => "measuring",
-            Self::ForkUp => "fork-up",
-            Self::ForkDown => "fork-down",
-            Self::Engaging => "engaging",
-            Self::Retreating => "retreating",
-            Self::Placing => "placing",
-            Self::Fault => "fault",
-            Self::Paused => "paused",
-            Self::Done => "done",
-            Self::Failed => "failed",
-            Self::Turning => "turning",
-        }
+byte_enum! {
+    /// The sequencer's states: Figure 7's four, the pick-and-place steps and the
+    /// states around them.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+    pub enum SeqState {
+        Planning = 0 => "planning",
+        PathTracking = 1 => "path-tracking",
+        CollisionAvoidance = 2 => "collision-avoidance",
+        ConfigurationControl = 3 => "configuration-control",
+        /// No plan to run.
+        Idle = 4 => "idle",
+        /// Waiting at the approach pose for the camera's estimate.
+        Measuring = 5 => "measuring",
+        ForkUp = 6 => "fork-up",
+        ForkDown = 7 => "fork-down",
+        Engaging = 8 => "engaging",
+        Retreating = 9 => "retreating",
+        Placing = 10 => "placing",
+        /// Bumper, e-stop or PLC trip: held until an operator's reset.
+        Fault = 11 => "fault",
+        /// Held by the operator or the supervisor's safe stop.
+        Paused = 12 => "paused",
+        /// Every task done.
+        Done = 13 => "done",
+        /// The task cannot go on (see the reason).
+        Failed = 14 => "failed",
+        /// Turning to face a via point behind before path tracking.
+        Turning = 15 => "turning",
     }
 }
 
@@ -1154,4 +935,65 @@ pub struct OperatorCommand {
     pub reset: bool,
     pub pause: bool,
     pub resume: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every byte either names a value whose byte it is, or is refused with
+    /// itself as the error; the named ones are exactly `ALL`.
+    fn decodes_exactly<E>(all: &[E])
+    where
+        E: TryFrom<u8, Error = crate::Unknown<E>> + Into<u8> + Copy + PartialEq + std::fmt::Debug,
+    {
+        for b in 0..=255u8 {
+            match E::try_from(b) {
+                Ok(e) => {
+                    assert_eq!(e.into(), b);
+                    assert!(all.contains(&e));
+                }
+                Err(u) => {
+                    assert_eq!(u.byte, b);
+                    assert!(all.iter().all(|&e| e.into() != b));
+                }
+            }
+        }
+        let bytes: Vec<u8> = all.iter().map(|&e| e.into()).collect();
+        assert_eq!(bytes, (0..all.len() as u8).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn every_enum_decodes_its_own_bytes_and_refuses_the_rest() {
+        decodes_exactly(&CommandMode::ALL);
+        decodes_exactly(&ProcState::ALL);
+        decodes_exactly(&ActionMode::ALL);
+        decodes_exactly(&ProtectiveStop::ALL);
+        decodes_exactly(&StepKind::ALL);
+        decodes_exactly(&PlanStatus::ALL);
+        decodes_exactly(&SeqState::ALL);
+    }
+
+    #[test]
+    fn an_unknown_byte_is_an_error_not_idle() {
+        assert_eq!(CommandMode::try_from(3), Err(crate::Unknown::new(3)));
+        assert_eq!(ActionMode::try_from(6).map_err(|u| u.byte), Err(6));
+        assert_eq!(PlanStatus::try_from(5).map_err(|u| u.byte), Err(5));
+        assert_eq!(SeqState::try_from(16).map_err(|u| u.byte), Err(16));
+        assert_eq!(StepKind::try_from(255).map_err(|u| u.byte), Err(255));
+        assert_eq!(ProcState::try_from(6).map_err(|u| u.byte), Err(6));
+        assert_eq!(ProtectiveStop::try_from(5).map_err(|u| u.byte), Err(5));
+        assert_eq!(
+            SeqState::try_from(200).unwrap_err().to_string(),
+            "byte 200 names no SeqState"
+        );
+    }
+
+    #[test]
+    fn labels_are_the_values_and_a_question_mark_for_an_unknown_byte() {
+        assert_eq!(SeqState::label_of(1), "path-tracking");
+        assert_eq!(SeqState::label_of(16), "?");
+        assert_eq!(StepKind::Engage.label(), "engage");
+        assert_eq!(ProtectiveStop::label_of(2), "protective field ahead");
+    }
 }
