@@ -33,7 +33,7 @@ use shared::clock::now_ns;
 use shared::config::{MeshConfig, ProcessSpec};
 use shared::ipc::{Domain, Mesh, PREFIX_ENV, Sub};
 use shared::msg::{MAX_PROCESSES, Pallet, Pose, Scan, SimTruth, SupervisorStatus, VehicleState};
-use shared::topics;
+use shared::topics::{self, ReadyTopic};
 use std::os::fd::AsRawFd;
 use std::path::PathBuf;
 use std::process::{Child, Command};
@@ -110,14 +110,17 @@ enum Probe {
 
 impl Probe {
     fn open(mesh: &Mesh, topic: Option<&str>) -> Result<Self> {
+        let Some(name) = topic else {
+            return Ok(Probe::Heartbeat);
+        };
+        let topic =
+            ReadyTopic::parse(name).ok_or_else(|| anyhow::anyhow!("unknown ready topic {name}"))?;
         Ok(match topic {
-            None => Probe::Heartbeat,
-            Some("resource/pose") => Probe::Pose(mesh.subscriber(topics::POSE)?),
-            Some("resource/scan") => Probe::Scan(mesh.subscriber(topics::SCAN)?),
-            Some("resource/vehicle") => Probe::Vehicle(mesh.subscriber(topics::VEHICLE)?),
-            Some("resource/pallet") => Probe::Pallet(mesh.subscriber(topics::PALLET)?),
-            Some("sim/truth") => Probe::Truth(mesh.subscriber(topics::SIM_TRUTH)?),
-            Some(other) => anyhow::bail!("unknown ready topic {other}"),
+            ReadyTopic::Pose => Probe::Pose(mesh.subscriber(topics::POSE)?),
+            ReadyTopic::Scan => Probe::Scan(mesh.subscriber(topics::SCAN)?),
+            ReadyTopic::Vehicle => Probe::Vehicle(mesh.subscriber(topics::VEHICLE)?),
+            ReadyTopic::Pallet => Probe::Pallet(mesh.subscriber(topics::PALLET)?),
+            ReadyTopic::SimTruth => Probe::Truth(mesh.subscriber(topics::SIM_TRUTH)?),
         })
     }
 

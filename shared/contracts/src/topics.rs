@@ -51,6 +51,59 @@ pub const SEQUENCER_STATE: Topic<SequencerState> =
 pub const OPERATOR: Topic<OperatorCommand> = Topic::new("forkmesh/sequencer/operator");
 pub const SUPERVISOR_STATUS: Topic<SupervisorStatus> = Topic::new("forkmesh/supervisor/status");
 
+/// The topics a process can be declared ready by (a process spec's
+/// `ready_topic`): the supervisor's readiness probe waits for the first fresh
+/// valid sample on it. A config names one by its service name without the
+/// `forkmesh/` prefix ("resource/pose").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReadyTopic {
+    Pose,
+    Scan,
+    Vehicle,
+    Pallet,
+    SimTruth,
+}
+
+impl ReadyTopic {
+    pub const ALL: [ReadyTopic; 5] = [
+        Self::Pose,
+        Self::Scan,
+        Self::Vehicle,
+        Self::Pallet,
+        Self::SimTruth,
+    ];
+
+    /// The service name of its topic.
+    pub const fn service(self) -> &'static str {
+        match self {
+            Self::Pose => POSE.name,
+            Self::Scan => SCAN.name,
+            Self::Vehicle => VEHICLE.name,
+            Self::Pallet => PALLET.name,
+            Self::SimTruth => SIM_TRUTH.name,
+        }
+    }
+
+    /// As a config names it.
+    pub fn config_name(self) -> &'static str {
+        let s = self.service();
+        s.strip_prefix(PREFIX).unwrap_or(s)
+    }
+
+    /// The ready topic a config names, if `name` is one.
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|t| t.config_name() == name)
+    }
+
+    /// Every name a config may give, for its error message.
+    pub fn config_names() -> Vec<&'static str> {
+        Self::ALL.into_iter().map(Self::config_name).collect()
+    }
+}
+
+/// What every service name starts with.
+pub const PREFIX: &str = "forkmesh/";
+
 /// QoS shared by every topic: "latest value of a sensor".
 pub mod qos {
     /// A late joiner gets the newest sample at once.
@@ -63,4 +116,21 @@ pub mod qos {
     pub const MAX_NODES: usize = 24;
     pub const MAX_NOTIFIERS: usize = 8;
     pub const MAX_LISTENERS: usize = 24;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_ready_topic_is_named_by_its_service_without_the_prefix() {
+        assert_eq!(ReadyTopic::Pose.config_name(), "resource/pose");
+        assert_eq!(ReadyTopic::SimTruth.config_name(), "sim/truth");
+        for t in ReadyTopic::ALL {
+            assert_eq!(ReadyTopic::parse(t.config_name()), Some(t));
+            assert!(t.service().starts_with(PREFIX));
+        }
+        assert_eq!(ReadyTopic::parse("forkmesh/resource/pose"), None);
+        assert_eq!(ReadyTopic::parse("resource/plan"), None);
+    }
 }

@@ -5,6 +5,7 @@
 //! back-off that resets after stable running).
 
 use super::{ConfigError, Source, config_dir, overrides_for, positive};
+use crate::topics::ReadyTopic;
 use serde::Deserialize;
 use std::collections::HashSet;
 use std::path::Path;
@@ -102,15 +103,6 @@ pub struct ProcessSpec {
     #[serde(default)]
     pub lock_memory: bool,
 }
-
-/// Topics a process can be declared ready by.
-pub const READY_TOPICS: [&str; 5] = [
-    "resource/pose",
-    "resource/scan",
-    "resource/vehicle",
-    "resource/pallet",
-    "sim/truth",
-];
 
 impl ProcessSpec {
     pub fn argv(&self) -> Vec<String> {
@@ -220,11 +212,11 @@ impl MeshConfig {
                 return Err(bad("name", format!("`{}` is declared twice", p.name)));
             }
             if let Some(t) = &p.ready_topic
-                && !READY_TOPICS.contains(&t.as_str())
+                && ReadyTopic::parse(t).is_none()
             {
                 return Err(bad(
                     "ready_topic",
-                    format!("`{t}` is not one of {READY_TOPICS:?}"),
+                    format!("`{t}` is not one of {:?}", ReadyTopic::config_names()),
                 ));
             }
             if !(200..=MAX_MS as u64).contains(&p.heartbeat_deadline_ms) {
