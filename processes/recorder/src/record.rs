@@ -151,7 +151,7 @@ fn add_channels<W: std::io::Write + std::io::Seek>(
     let mut raw = Vec::new();
     for e in entries {
         let layout = format!(
-            "{{\"type_name\":\"{}\",\"size\":{},\"layout\":\"repr(C), little-endian x86_64/aarch64; see shared/src/msg.rs\"}}",
+            "{{\"type_name\":\"{}\",\"size\":{},\"layout\":\"repr(C), little-endian x86_64/aarch64; see shared/contracts/src/msg.rs\"}}",
             e.type_name, e.size
         );
         let schema = w.add_schema(e.type_name, RAW_ENCODING, layout.as_bytes())?;
