@@ -346,7 +346,7 @@ impl Deliberative {
                 self.changed = true;
             }
         }
-        if SeqState::from_u8(s.state) == SeqState::Failed
+        if SeqState::try_from(s.state) == Ok(SeqState::Failed)
             && self.state.status == PlanStatus::Active
             && self
                 .state
