@@ -4,6 +4,8 @@
 //! memory. Its own node: iceoryx2 ports stay on the thread that made them, and
 //! a render (~30 ms) must not stall the physics loop. Each frame places the
 //! pallets where the sim has them now: a carried pallet moves with the fork.
+//! In a world of several trucks, the other trucks' bodies are drawn too, as
+//! four grey sides each (TRUCK_HEIGHT_M), where they are at the exposure.
 
 use crate::{Sim, pose_of};
 use anyhow::{Context, Result};
@@ -16,10 +18,12 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+/// Height of another truck's body as the camera draws it (mast and guard).
+pub const TRUCK_HEIGHT_M: f64 = 2.2;
+
 /// The pallets where the sim has them now, in the sim's order.
 pub fn pallets(sim: &Sim) -> Vec<SimPallet> {
-    sim.lock()
-        .pallets
+    sim.pallets()
         .items
         .iter()
         .map(|p| SimPallet {
@@ -51,18 +55,28 @@ pub fn spawn(sim: &Arc<Sim>, domain: &Domain) -> Result<Option<JoinHandle<()>>> 
                 let mesh = Mesh::open("sim-camera", &domain)?;
                 let frames = mesh.publisher(topics::SIM_FRAME)?;
                 let mut renderer = Renderer::new(&cam, scene, options);
+                let fixed_walls = renderer.scene.walls.len();
                 let mut seq = 0;
                 let mut next = Instant::now();
                 while !sim.stopping() {
                     // The exposure: the vehicle as it is now, stamped now.
                     let (pose, fork) = {
                         let s = sim.lock();
-                        let now = s.pallets.items.iter();
+                        let pallets = sim.pallets();
+                        let now = pallets.items.iter();
                         for (drawn, p) in renderer.scene.pallets.iter_mut().zip(now) {
                             drawn.pallet.pose = p.pose;
                         }
                         (pose_of(&s.vehicle.state), s.vehicle.state.fork_m)
                     };
+                    if let Some((bodies, me)) = sim.world.bodies() {
+                        renderer.scene.walls.truncate(fixed_walls);
+                        for e in bodies.edges_but(me) {
+                            renderer
+                                .scene
+                                .add_wall([e[0], e[1]], [e[2], e[3]], TRUCK_HEIGHT_M);
+                        }
+                    }
                     let stamp = now_ns();
                     seq += 1;
                     frames.publish_in_place(|f: &mut Frame| {

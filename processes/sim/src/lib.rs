@@ -3,6 +3,8 @@
 //! thread per device serves its protocol on a pseudo-terminal (NAV200, URG-04LX,
 //! PLC over Modbus RTU), so the real drivers run unchanged. Publishes sim/truth.
 //! Pallets ride on the fork (pallet.rs); a mission's events play (events.rs).
+//! [`run_world`] serves several trucks in one world (each its own domain and
+//! devices, one set of pallets, each sees the others' bodies).
 
 pub mod camera;
 pub mod devices;
@@ -14,7 +16,7 @@ pub mod world;
 
 use anyhow::{Context, Result};
 use events::{Change, Events, What};
-use pallet::{Fork, Happened, Pallets};
+use pallet::{Fork, Happened, Pallets, Truck};
 use plc::{PlcLogic, PlcOutput};
 use shared::config::{EventSpec, Mission, VehicleConfig};
 use shared::geometry::Pose2;
@@ -27,7 +29,7 @@ use shared::topics;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use world::{Contact, Outline, World};
+use world::{Bodies, Contact, Outline, World};
 
 /// Contacts closer together than this are one collision.
 const CONTACT_GAP_S: f64 = 0.5;
@@ -48,7 +50,8 @@ pub struct SimState {
     /// When the body last touched something (sim time).
     pub last_contact_s: f64,
     pub sim_time_s: f64,
-    pub pallets: Pallets,
+    /// Contacts with another truck's body (in `collisions` too).
+    pub truck_collisions: u32,
     /// Tines that struck a pallet outside its pockets.
     pub pallet_strikes: u32,
     /// A strike presses the front bumper for one step only (the vehicle is put
@@ -69,6 +72,11 @@ pub struct Sim {
     pub cfg: VehicleConfig,
     pub world: World,
     pub state: Mutex<SimState>,
+    /// The world's pallets, shared by every truck of it. Locked after
+    /// `state`, never before.
+    pub pallets: Arc<Mutex<Pallets>>,
+    /// This truck's index in its world (0 alone).
+    pub truck: Truck,
     pub start: Instant,
     pub stop: AtomicBool,
 }
@@ -76,6 +84,20 @@ pub struct Sim {
 impl Sim {
     pub fn new(cfg: VehicleConfig, map: Map) -> Self {
         let start_pose = Pose2::new(map.start.x_m, map.start.y_m, map.start.theta_rad);
+        let pallets = Pallets::from_map(&map, Fork::from_geometry(&cfg.geometry));
+        let world = World::new(map);
+        Self::with_world(cfg, world, start_pose, 0, Arc::new(Mutex::new(pallets)))
+    }
+
+    /// Truck `truck` of a world, starting at `start_pose`, with the world's
+    /// pallets.
+    pub fn with_world(
+        cfg: VehicleConfig,
+        world: World,
+        start_pose: Pose2,
+        truck: Truck,
+        pallets: Arc<Mutex<Pallets>>,
+    ) -> Self {
         let vehicle = Vehicle::new(
             ModelParams::from_config(&cfg),
             PlantState {
@@ -86,7 +108,6 @@ impl Sim {
             },
         );
         let plc = PlcLogic::new(cfg.plc.watchdog_ms);
-        let pallets = Pallets::from_map(&map, Fork::from_geometry(&cfg.geometry));
         Self {
             state: Mutex::new(SimState {
                 vehicle,
@@ -102,11 +123,12 @@ impl Sim {
                     front: false,
                     rear: false,
                     clearance_m: f64::INFINITY,
+                    truck: false,
                 },
                 collisions: 0,
                 last_contact_s: f64::NEG_INFINITY,
                 sim_time_s: 0.0,
-                pallets,
+                truck_collisions: 0,
                 pallet_strikes: 0,
                 bumper_pulse: false,
                 control_estop: false,
@@ -115,7 +137,9 @@ impl Sim {
                 control_disks_made: 0,
                 events: Events::default(),
             }),
-            world: World::new(map),
+            world,
+            pallets,
+            truck,
             cfg,
             start: Instant::now(),
             stop: AtomicBool::new(false),
@@ -129,16 +153,17 @@ impl Sim {
     }
 
     pub fn outline(&self) -> Outline {
-        Outline {
-            front_m: self.cfg.geometry.front_m,
-            rear_m: self.cfg.geometry.rear_m,
-            half_width_m: self.cfg.geometry.width_m / 2.0,
-        }
+        outline_of(&self.cfg.geometry)
     }
 
     pub fn lock(&self) -> std::sync::MutexGuard<'_, SimState> {
         // A device thread that panicked must not take the physics down with it.
         self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The world's pallets (take `lock` first when both are needed).
+    pub fn pallets(&self) -> std::sync::MutexGuard<'_, Pallets> {
+        self.pallets.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     pub fn elapsed_s(&self) -> f64 {
@@ -179,7 +204,7 @@ impl Sim {
                 bumpers,
                 estop: s.estop,
                 fork_m: fork,
-                load: s.pallets.load(),
+                load: self.pallets().load_of(self.truck),
                 speed_mps: s.vehicle.state.v_mps,
             };
             let holding = s.regs.holding();
@@ -197,8 +222,12 @@ impl Sim {
         let touching = contact.front || contact.rear;
         if touching && t - s.last_contact_s > CONTACT_GAP_S {
             s.collisions += 1;
+            if contact.truck {
+                s.truck_collisions += 1;
+            }
             tracing::warn!(
-                "collision at ({:.2}, {:.2}) speed {:.2} m/s",
+                "collision{} at ({:.2}, {:.2}) speed {:.2} m/s",
+                if contact.truck { " with a truck" } else { "" },
                 pose.x,
                 pose.y,
                 before.v_mps
@@ -207,13 +236,13 @@ impl Sim {
         // A wall contact puts the vehicle back: the pallets stay as they were.
         if !(contact.front || contact.rear) {
             let fork_now = s.vehicle.state.fork_m;
-            let out = s.pallets.step(&pose, fork_now);
+            let out = self.pallets().step_truck(self.truck, &pose, fork_now);
             if out.refused {
                 contact.front = true;
                 contact.clearance_m = 0.0;
             }
             for h in out.happened {
-                Self::report(&mut s, h, before.v_mps);
+                self.report(&mut s, h, before.v_mps);
             }
         }
         if contact.front || contact.rear {
@@ -230,6 +259,9 @@ impl Sim {
             s.last_contact_s = t;
         }
         s.contact = contact;
+        if let Some((bodies, me)) = self.world.bodies() {
+            bodies.set(me, pose_of(&s.vehicle.state));
+        }
         s.sim_time_s = t;
         // The encoders are counted in hardware: the registers are always current.
         let v = s.vehicle.state;
@@ -305,8 +337,8 @@ impl Sim {
     }
 
     /// What a pallet step did, into the counters and the log.
-    fn report(s: &mut SimState, h: Happened, v_mps: f64) {
-        let name = |i: usize| &s.pallets.items[i].name;
+    fn report(&self, s: &mut SimState, h: Happened, v_mps: f64) {
+        let name = |i: usize| self.pallets().items[i].name.clone();
         match h {
             Happened::Strike(i) => {
                 tracing::warn!("the tines struck pallet {} at {v_mps:.2} m/s", name(i));
@@ -341,7 +373,8 @@ impl Sim {
             clearance_m: s.contact.clearance_m,
             ..Default::default()
         };
-        for (slot, p) in truth.pallets.iter_mut().zip(&s.pallets.items) {
+        let pallets = self.pallets();
+        for (slot, p) in truth.pallets.iter_mut().zip(&pallets.items) {
             *slot = shared::msg::PalletTruth {
                 x_m: p.pose.x_m,
                 y_m: p.pose.y_m,
@@ -352,7 +385,7 @@ impl Sim {
                 engaged: p.engaged(),
             };
         }
-        truth.pallet_count = s.pallets.items.len().min(shared::msg::MAX_PALLETS) as u32;
+        truth.pallet_count = pallets.items.len().min(shared::msg::MAX_PALLETS) as u32;
         truth.pallet_strikes = s.pallet_strikes;
         truth
     }
@@ -390,12 +423,87 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         None => Vec::new(),
     };
     let sim = Arc::new(Sim::new(cfg.clone(), map).with_events(events));
+    serve(&sim, domain)
+}
+
+/// One truck of a world of several: its configuration (its own devices
+/// folder and serial paths), its domain, where it starts.
+pub struct WorldTruck {
+    pub cfg: VehicleConfig,
+    pub domain: Domain,
+    pub start: Pose2,
+}
+
+/// The body outline of a vehicle of this geometry.
+pub fn outline_of(g: &shared::config::Geometry) -> Outline {
+    Outline {
+        front_m: g.front_m,
+        rear_m: g.rear_m,
+        half_width_m: g.width_m / 2.0,
+    }
+}
+
+/// Serve several trucks in one world until SIGINT / SIGTERM: each its own
+/// physics loop, devices and sim/truth in its own domain, one set of
+/// pallets, each seeing the others' bodies. No mission events: a fleet's
+/// world is the map. When one truck's loop ends (a signal, an error), all
+/// stop.
+pub fn run_world(map: Map, trucks: Vec<WorldTruck>) -> Result<()> {
+    let first = trucks.first().context("a world needs a truck")?;
+    let fork = Fork::from_geometry(&first.cfg.geometry);
+    let pallets = Arc::new(Mutex::new(Pallets::from_map(&map, fork)));
+    let bodies = Arc::new(Bodies::new(
+        trucks
+            .iter()
+            .map(|t| (outline_of(&t.cfg.geometry), t.start))
+            .collect(),
+    ));
+    let mut sims = Vec::new();
+    for (i, t) in trucks.iter().enumerate() {
+        let world = World::shared(map.clone(), bodies.clone(), i);
+        let sim = Sim::with_world(t.cfg.clone(), world, t.start, i, pallets.clone());
+        sims.push(Arc::new(sim));
+    }
+    let all = Arc::new(sims.clone());
+    let mut threads = Vec::new();
+    for (i, (sim, t)) in sims.into_iter().zip(trucks).enumerate() {
+        let all = all.clone();
+        let th = std::thread::Builder::new()
+            .name(format!("truck{i}"))
+            .spawn(move || {
+                let result = serve(&sim, &t.domain);
+                if let Err(e) = &result {
+                    tracing::error!("truck {i} (domain {}): {e:#}", t.domain.prefix);
+                }
+                for s in all.iter() {
+                    s.stop.store(true, Ordering::Relaxed);
+                }
+                result
+            })?;
+        threads.push(th);
+    }
+    let mut result = Ok(());
+    for th in threads {
+        let r = th
+            .join()
+            .unwrap_or_else(|_| Err(anyhow::anyhow!("a truck's loop panicked")));
+        if result.is_ok() {
+            result = r;
+        }
+    }
+    result
+}
+
+/// One truck's physics loop, its device emulators and camera view, until
+/// a signal or its `stop`.
+fn serve(sim: &Arc<Sim>, domain: &Domain) -> Result<()> {
+    let cfg = &sim.cfg;
     let mesh = Mesh::open("sim", domain)?;
     let truth_pub = mesh.publisher(topics::SIM_TRUTH)?;
 
     let control = mesh.subscriber(topics::SIM_CONTROL)?;
-    let mut threads = devices::spawn_all(&sim).context("start the device emulators")?;
-    threads.extend(camera::spawn(&sim, domain)?);
+    let mut threads = devices::spawn_all(sim).context("start the device emulators")?;
+    threads.extend(camera::spawn(sim, domain)?);
 
     let dt = 1.0 / cfg.sim.physics_hz;
     let plc_period = 1.0 / cfg.plc.rate_hz;

@@ -12,6 +12,12 @@
 //! boards are not modelled either: a strike is counted as the tines enter the
 //! footprint, not afterwards, so the set-down may lower the fork below the
 //! pockets' bottom (mission.set_down_m) while the tines are still inside.
+//!
+//! In a world of several trucks ([`Truck`] is an index) the pallets are one
+//! set: each truck steps them with its own fork, a pallet on truck A's fork
+//! follows A only, and what a fork did to a pallet (engaged, tines in,
+//! struck) is kept per truck, so one truck passing by does not undo another's
+//! engagement.
 
 use camera::PalletPose;
 use camera::render::PalletShape;
@@ -68,8 +74,19 @@ pub struct Pallet {
     pub tag_id: u32,
     pub pose: PalletPose,
     pub shape: PalletShape,
-    /// While on the fork: its pose in the vehicle frame, fixed at the attach.
-    on_fork: Option<Pose2>,
+    /// While on a fork: whose, and its pose in that vehicle's frame, fixed
+    /// at the attach.
+    on_fork: Option<(Truck, Pose2)>,
+    /// What each truck's fork did to it, by truck index.
+    touch: Vec<Touch>,
+}
+
+/// A truck of the world, by index (0 in a world of one).
+pub type Truck = usize;
+
+/// One truck's fork against one pallet.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Touch {
     engaged: bool,
     /// The tine tips were in the footprint at the last step.
     tines_in: bool,
@@ -107,9 +124,7 @@ impl Pallet {
             pose,
             shape: PalletShape::default(),
             on_fork: None,
-            engaged: false,
-            tines_in: false,
-            struck: false,
+            touch: Vec::new(),
         }
     }
 
@@ -117,9 +132,22 @@ impl Pallet {
         self.on_fork.is_some()
     }
 
-    /// The tines are in the pockets, within tolerance (always while carried).
+    /// The truck whose fork carries it.
+    pub fn carrier(&self) -> Option<Truck> {
+        self.on_fork.map(|(t, _)| t)
+    }
+
+    /// Some truck's tines are in the pockets, within tolerance (always while
+    /// carried).
     pub fn engaged(&self) -> bool {
-        self.engaged
+        self.carried() || self.touch.iter().any(|t| t.engaged)
+    }
+
+    fn touch_mut(&mut self, truck: Truck) -> &mut Touch {
+        if self.touch.len() <= truck {
+            self.touch.resize(truck + 1, Touch::default());
+        }
+        &mut self.touch[truck]
     }
 
     fn frame(&self) -> Pose2 {
@@ -268,17 +296,29 @@ impl Pallets {
         Self::new(items, supports, fork)
     }
 
-    /// The load sensor: a pallet rides on the fork.
+    /// The load sensor: a pallet rides on the fork (of any truck; a world
+    /// of one).
     pub fn load(&self) -> bool {
         self.items.iter().any(Pallet::carried)
     }
 
-    /// The vehicle moved to `vehicle` with the tines' underside at `fork_m`.
+    /// Truck `truck`'s load sensor: a pallet rides on its fork.
+    pub fn load_of(&self, truck: Truck) -> bool {
+        self.items.iter().any(|p| p.carrier() == Some(truck))
+    }
+
+    /// [`Pallets::step_truck`] in a world of one truck.
+    pub fn step(&mut self, vehicle: &Pose2, fork_m: f64) -> Outcome {
+        self.step_truck(0, vehicle, fork_m)
+    }
+
+    /// Truck `truck` moved to `vehicle` with the tines' underside at `fork_m`.
     /// First the strikes: tines entering an uncarried pallet's footprint not
     /// through its pockets refuse the move. Else each carried pallet follows
     /// the fork (and is set down on its support), and an engaged one attaches
     /// as the tine top reaches the pocket top.
-    pub fn step(&mut self, vehicle: &Pose2, fork_m: f64) -> Outcome {
+    /// Pallets on another truck's fork are not this fork's to meet.
+    pub fn step_truck(&mut self, truck: Truck, vehicle: &Pose2, fork_m: f64) -> Outcome {
         let mut out = Outcome::default();
         let fork = self.fork;
         for (i, p) in self.items.iter_mut().enumerate() {
@@ -286,10 +326,12 @@ impl Pallets {
                 continue;
             }
             let r = p.relation(&fork, vehicle, fork_m);
-            if !p.tines_in && p.in_footprint(&r, STRIKE_DEPTH_M) && !p.enters_pockets(&r) {
+            let hits = p.in_footprint(&r, STRIKE_DEPTH_M) && !p.enters_pockets(&r);
+            let touch = p.touch_mut(truck);
+            if !touch.tines_in && hits {
                 out.refused = true;
-                if !p.struck {
-                    p.struck = true;
+                if !touch.struck {
+                    touch.struck = true;
                     out.happened.push(Happened::Strike(i));
                 }
             }
@@ -298,8 +340,11 @@ impl Pallets {
             return out;
         }
         for (i, p) in self.items.iter_mut().enumerate() {
+            if p.carrier().is_some_and(|t| t != truck) {
+                continue;
+            }
             let pocket_top = p.pocket_top_m();
-            if let Some(rel) = p.on_fork {
+            if let Some((_, rel)) = p.on_fork {
                 let at = vehicle.compose(rel.x, rel.y, rel.theta);
                 let z = fork_m + TINE_THICKNESS_M - pocket_top;
                 let support = p.support_m(&self.supports, at.x, at.y);
@@ -310,18 +355,24 @@ impl Pallets {
                 }
             } else {
                 let r = p.relation(&fork, vehicle, fork_m);
-                if p.engaged && p.aligned(&fork, &r) && r.top_m() >= pocket_top - EPS_M {
+                let engaged = p.touch_mut(truck).engaged;
+                if engaged && p.aligned(&fork, &r) && r.top_m() >= pocket_top - EPS_M {
                     let (x, y) = vehicle.to_local(p.pose.x_m, p.pose.y_m);
-                    p.on_fork = Some(Pose2::new(x, y, wrap(p.pose.theta_rad - vehicle.theta)));
+                    let rel = Pose2::new(x, y, wrap(p.pose.theta_rad - vehicle.theta));
+                    p.on_fork = Some((truck, rel));
                     p.pose.z_m = fork_m + TINE_THICKNESS_M - pocket_top;
                     out.happened.push(Happened::Attached(i));
                 }
             }
             let r = p.relation(&fork, vehicle, fork_m);
-            p.engaged = p.carried() || (p.aligned(&fork, &r) && p.in_pocket_height(&r));
-            p.tines_in = p.in_footprint(&r, STRIKE_DEPTH_M);
-            if !p.in_footprint(&r, STRIKE_DEPTH_M - STRIKE_CLEAR_M) {
-                p.struck = false;
+            let engaged = p.carried() || (p.aligned(&fork, &r) && p.in_pocket_height(&r));
+            let tines_in = p.in_footprint(&r, STRIKE_DEPTH_M);
+            let clear = !p.in_footprint(&r, STRIKE_DEPTH_M - STRIKE_CLEAR_M);
+            let touch = p.touch_mut(truck);
+            touch.engaged = engaged;
+            touch.tines_in = tines_in;
+            if clear {
+                touch.struck = false;
             }
         }
         out
@@ -539,5 +590,43 @@ mod tests {
         // A pallet on a rack level over the tines: they pass under it.
         let mut p = pallets(0.4, &[]);
         assert_eq!(engage(&mut p, 0.0, 0.0, 0.3).1, 0);
+    }
+
+    #[test]
+    fn a_pallet_on_one_trucks_fork_follows_that_truck_only() {
+        let mut p = pallets(0.0, &[]);
+        let end = carriage_at(4.98, 0.0, 0.0);
+        let start = Pose2::new(end.x - 1.5, end.y, 0.0);
+        // Truck 1 engages; truck 0 stands far away and steps every time too.
+        let far = Pose2::new(-20.0, 10.0, 0.0);
+        for k in 1..=300 {
+            let f = k as f64 / 300.0;
+            let at = Pose2::new(start.x + f * (end.x - start.x), 0.0, 0.0);
+            assert!(!p.step_truck(1, &at, ENGAGE_M).refused);
+            p.step_truck(0, &far, 0.0);
+        }
+        assert!(p.items[0].engaged(), "truck 0's steps do not undo it");
+        let n = 100;
+        for k in 1..=n {
+            let fork = ENGAGE_M + (0.15 - ENGAGE_M) * k as f64 / n as f64;
+            p.step_truck(1, &end, fork);
+            p.step_truck(0, &far, 0.0);
+        }
+        assert_eq!(p.items[0].carrier(), Some(1));
+        assert!(p.load_of(1) && !p.load_of(0) && p.load());
+        // Truck 0 moving does not move it; truck 1 moving does.
+        p.step_truck(0, &Pose2::new(-15.0, 10.0, 1.0), 0.3);
+        assert!((p.items[0].pose.x_m - 5.0).abs() < 1e-9);
+        let moved = Pose2::new(8.0, 3.0, 0.7);
+        p.step_truck(1, &moved, 0.15);
+        let (fx, fy) = moved.to_world(0.37, 0.0);
+        assert!((p.items[0].pose.x_m - fx).abs() < 1e-9 && (p.items[0].pose.y_m - fy).abs() < 1e-9);
+        // Gone from its station for truck 0: its tines pass where it stood.
+        let (from, to) = (carriage_at(3.0, 0.0, 0.0), carriage_at(4.98, 0.0, 0.0));
+        for k in 1..=200 {
+            let f = k as f64 / 200.0;
+            let at = Pose2::new(from.x + f * (to.x - from.x), 0.0, 0.0);
+            assert_eq!(p.step_truck(0, &at, 0.0), Outcome::default());
+        }
     }
 }

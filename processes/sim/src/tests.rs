@@ -189,3 +189,78 @@ fn the_truth_carries_every_pallet_where_it_stands() {
     assert!((p[1].theta_rad - 1.6008).abs() < 1e-9);
     shared::validate::Validate::check(&truth).unwrap();
 }
+
+/// Two trucks of one world on the test map: truck 0 at the start, truck 1
+/// at `at1`; one set of pallets.
+fn two_trucks(at1: Pose2) -> [Sim; 2] {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
+    let cfg = VehicleConfig::load(&file).unwrap();
+    let map: Map = Source::from_text(Path::new("t"), MAP).parse(&[]).unwrap();
+    let at0 = Pose2::new(2.0, 2.0, 0.0);
+    let outline = outline_of(&cfg.geometry);
+    let bodies = Arc::new(Bodies::new(vec![(outline, at0), (outline, at1)]));
+    let pallets = Pallets::from_map(&map, Fork::from_geometry(&cfg.geometry));
+    let pallets = Arc::new(Mutex::new(pallets));
+    let truck = |i: usize, at: Pose2| {
+        let world = World::shared(map.clone(), bodies.clone(), i);
+        Sim::with_world(cfg.clone(), world, at, i, pallets.clone())
+    };
+    [truck(0, at0), truck(1, at1)]
+}
+
+#[test]
+fn a_truck_driven_into_another_stops_there_with_one_truck_collision() {
+    // Truck 1 stands across the aisle 3 m ahead, clear of the pallet.
+    let [a, b] = two_trucks(Pose2::new(5.5, 2.0, std::f64::consts::FRAC_PI_2));
+    a.lock().plc_out.setpoints = Setpoints {
+        v_mps: 0.3,
+        steer_rad: 0.0,
+        fork_m: 0.0,
+    };
+    for k in 0..15000 {
+        let t = k as f64 * DT;
+        a.step(t, DT, false);
+        b.step(t, DT, false);
+    }
+    let (ta, tb) = (a.truth(1), b.truth(1));
+    // Stopped at truck 1's side (x = 5.0): its front 0.4 m ahead of O_b.
+    let front = ta.x_m + a.cfg.geometry.front_m;
+    assert!(front <= 5.0 + 1e-6 && front > 4.95, "front at {front}");
+    assert_eq!(ta.collisions, 1, "{ta:?}");
+    assert_eq!(a.lock().truck_collisions, 1);
+    // Counted once, by the truck that moved into the other: truck 0 is put
+    // back short of truck 1 each step, so truck 1 never overlaps it.
+    assert_eq!(tb.collisions, 0, "{tb:?}");
+    assert_eq!((tb.x_m, tb.y_m), (5.5, 2.0), "truck 1 was not pushed");
+}
+
+#[test]
+fn a_pallet_taken_by_one_truck_is_carried_in_the_others_truth() {
+    let [a, b] = two_trucks(Pose2::new(2.0, 3.2, 0.0));
+    place(&a, 1.2, 0.045, 0.3, 0.045);
+    for k in 0..4000 {
+        a.step(k as f64 * DT, DT, false);
+        b.step(k as f64 * DT, DT, false);
+        if a.lock().vehicle.state.x_m >= 8.0 - 0.02 - 0.35 {
+            break;
+        }
+    }
+    a.lock().plc_out.setpoints = Setpoints {
+        fork_m: 0.15,
+        ..Default::default()
+    };
+    for k in 0..2000 {
+        let t = 4.0 + k as f64 * DT;
+        a.step(t, DT, false);
+        b.step(t, DT, false);
+    }
+    // The PLCs' next cycle reads the load sensors.
+    a.step(6.0, DT, true);
+    b.step(6.0, DT, true);
+    let (ta, tb) = (a.truth(1), b.truth(1));
+    assert!(ta.pallets()[0].carried && tb.pallets()[0].carried);
+    assert_eq!(ta.pallets()[0].x_m, tb.pallets()[0].x_m);
+    // Only the truck that carries it has a load.
+    assert!(ta.plc_status & plc_status::LOAD != 0, "{ta:?}");
+    assert!(tb.plc_status & plc_status::LOAD == 0, "{tb:?}");
+}

@@ -5,15 +5,78 @@
 //! The added parts sit behind an RwLock that only an event writes. A device
 //! takes a [`View`] once per measurement (a URG revolution is 682 rays): the
 //! lock is read and the moving disks placed once, not once per ray.
+//!
+//! In a world of several trucks each truck has its own `World` (its own
+//! events), all sharing one [`Bodies`]: where every truck's outline is now.
+//! A view holds the other trucks' outlines as four segments each, so the
+//! laser, the NAV200's line of sight and the body contact see them like
+//! walls that move; a contact with one is also flagged as a truck contact.
 
 use shared::geometry::{Pose2, point_segment, ray_disk, ray_segment, segments_intersect};
 use shared::map::Map;
-use std::sync::{RwLock, RwLockReadGuard};
+use std::sync::{Arc, RwLock, RwLockReadGuard};
 
 pub struct World {
     pub map: Map,
     segments: Vec<[f64; 4]>,
     live: RwLock<Live>,
+    /// The trucks of a shared world, and which of them this world's is.
+    bodies: Option<(Arc<Bodies>, usize)>,
+}
+
+/// Every truck's body in a world of several: its outline where it is now.
+/// A truck writes its own pose after each physics step.
+#[derive(Debug)]
+pub struct Bodies {
+    outlines: Vec<Outline>,
+    poses: RwLock<Vec<Pose2>>,
+}
+
+impl Bodies {
+    /// The trucks' outlines and start poses, by truck index.
+    pub fn new(trucks: Vec<(Outline, Pose2)>) -> Self {
+        let (outlines, poses) = trucks.into_iter().unzip();
+        Self {
+            outlines,
+            poses: RwLock::new(poses),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.outlines.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.outlines.is_empty()
+    }
+
+    /// Truck `truck` is now at `pose`.
+    pub fn set(&self, truck: usize, pose: Pose2) {
+        let mut poses = self.poses.write().unwrap_or_else(|p| p.into_inner());
+        if let Some(p) = poses.get_mut(truck) {
+            *p = pose;
+        }
+    }
+
+    pub fn pose(&self, truck: usize) -> Option<Pose2> {
+        self.poses
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(truck)
+            .copied()
+    }
+
+    /// The edges of every truck's outline but `except`'s.
+    pub fn edges_but(&self, except: usize) -> Vec<[f64; 4]> {
+        let poses = self.poses.read().unwrap_or_else(|p| p.into_inner());
+        self.outlines
+            .iter()
+            .zip(poses.iter())
+            .enumerate()
+            .filter(|(i, _)| *i != except)
+            .flat_map(|(_, (o, p))| o.edges(p))
+            .collect()
+    }
 }
 
 /// What mission events added, keyed by the event's index.
@@ -98,6 +161,8 @@ pub struct Contact {
     pub rear: bool,
     /// Smallest distance from the outline to anything (0 when touching).
     pub clearance_m: f64,
+    /// What it touches is another truck's body.
+    pub truck: bool,
 }
 
 impl World {
@@ -107,7 +172,21 @@ impl World {
             map,
             segments,
             live: RwLock::default(),
+            bodies: None,
         }
+    }
+
+    /// Truck `me`'s world among `bodies`: the others' outlines are in it.
+    pub fn shared(map: Map, bodies: Arc<Bodies>, me: usize) -> Self {
+        Self {
+            bodies: Some((bodies, me)),
+            ..Self::new(map)
+        }
+    }
+
+    /// The trucks of a shared world and this world's own index.
+    pub fn bodies(&self) -> Option<(&Arc<Bodies>, usize)> {
+        self.bodies.as_ref().map(|(b, me)| (b, *me))
     }
 
     fn live(&self) -> RwLockReadGuard<'_, Live> {
@@ -147,10 +226,15 @@ impl World {
         });
         let added = live.disks.iter().map(|(_, d)| *d);
         let disks = fixed.chain(moving).chain(added).collect();
+        let trucks = match &self.bodies {
+            Some((b, me)) => b.edges_but(*me),
+            None => Vec::new(),
+        };
         View {
             segments: &self.segments,
             live,
             disks,
+            trucks,
         }
     }
 
@@ -175,12 +259,15 @@ pub struct View<'a> {
     segments: &'a [[f64; 4]],
     live: RwLockReadGuard<'a, Live>,
     disks: Vec<(f64, f64, f64)>,
+    /// The other trucks' outlines, four edges each.
+    trucks: Vec<[f64; 4]>,
 }
 
 impl View<'_> {
+    /// Every segment: walls, racks, added walls, the other trucks' edges.
     pub fn segments(&self) -> impl Iterator<Item = &[f64; 4]> + '_ {
         let added = self.live.segments.iter().map(|(_, s)| s);
-        self.segments.iter().chain(added)
+        self.segments.iter().chain(added).chain(&self.trucks)
     }
 
     /// Every disk (static, moving where it is, added by an event).
@@ -228,15 +315,19 @@ impl View<'_> {
         let mut front = false;
         let mut rear = false;
         let mut clearance = f64::INFINITY;
+        let mut truck = false;
+        let fixed = self.segments().count() - self.trucks.len();
         // Which end was hit: by the contact point's body x.
         let mut mark = |x: f64, y: f64| {
             let (lx, _) = pose.to_local(x, y);
             if lx >= 0.0 { front = true } else { rear = true }
         };
-        for s in self.segments() {
+        for (i, s) in self.segments().enumerate() {
+            let is_truck = i >= fixed;
             for e in &edges {
                 if let Some((x, y)) = intersection(s, e) {
                     mark(x, y);
+                    truck |= is_truck;
                 }
             }
             for (x, y) in corners {
@@ -245,6 +336,7 @@ impl View<'_> {
             for (x, y) in [(s[0], s[1]), (s[2], s[3])] {
                 if outline.contains(pose, x, y) {
                     mark(x, y);
+                    truck |= is_truck;
                 }
                 for e in &edges {
                     clearance = clearance.min(point_segment(x, y, e));
@@ -269,6 +361,7 @@ impl View<'_> {
             front,
             rear,
             clearance_m: clearance,
+            truck,
         }
     }
 }
@@ -359,5 +452,61 @@ obstacles = [{ x_m = 6.0, y_m = 2.0, r_m = 0.5 }]
         let s = [4.0, 0.0, 4.0, 4.0];
         assert!((BODY.distance_to_segment(&pose, &s) - 0.6).abs() < 1e-9);
         assert_eq!(BODY.distance_to_segment(&pose, &[3.0, 0.0, 3.0, 4.0]), 0.0);
+    }
+
+    /// Two trucks in the box: truck 0 at (2, 2) facing +x, truck 1 at
+    /// `at1`. The box without the fixed disk.
+    fn two_trucks(at1: Pose2) -> (World, World, Arc<Bodies>) {
+        let text = r#"
+name = "t"
+start = { name = "s", x_m = 2.0, y_m = 2.0, theta_rad = 0.0 }
+walls = [{ name = "box", points = [[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [0.0, 4.0]] }]
+"#;
+        let map: Map = Source::from_text(Path::new("t"), text).parse(&[]).unwrap();
+        let bodies = Arc::new(Bodies::new(vec![
+            (BODY, Pose2::new(2.0, 2.0, 0.0)),
+            (BODY, at1),
+        ]));
+        let w0 = World::shared(map.clone(), bodies.clone(), 0);
+        let w1 = World::shared(map, bodies.clone(), 1);
+        (w0, w1, bodies)
+    }
+
+    #[test]
+    fn another_trucks_body_is_seen_by_the_laser_but_not_its_own() {
+        let pi = std::f64::consts::PI;
+        let (w0, w1, bodies) = two_trucks(Pose2::new(6.0, 2.1, pi));
+        // Truck 1's front (0.4 m ahead of O_b, toward -x) is at x = 5.6.
+        let ahead = w0.raycast(2.0, 2.0, 0.0, 20.0, 0.0).unwrap();
+        assert!((ahead - 3.6).abs() < 1e-9, "{ahead}");
+        // Truck 1 sees truck 0's front at x = 2.4, not its own body.
+        let back = w1.raycast(6.0, 2.1, pi, 20.0, 0.0).unwrap();
+        assert!((back - 3.6).abs() < 1e-9, "{back}");
+        // It moves: the next view has it where it is now.
+        bodies.set(1, Pose2::new(6.0, 3.5, pi));
+        let free = w0.raycast(2.0, 2.0, 0.0, 20.0, 0.0).unwrap();
+        assert!((free - 8.0).abs() < 1e-9, "the far wall: {free}");
+        // A world of one truck sees no bodies at all.
+        assert!((world().raycast(2.0, 3.0, 0.0, 20.0, 0.0).unwrap() - 8.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn touching_another_truck_is_a_truck_contact_and_a_wall_is_not() {
+        let pi = std::f64::consts::PI;
+        let (w0, _w1, _) = two_trucks(Pose2::new(6.0, 2.1, pi));
+        let clear = w0.contact(&BODY, &Pose2::new(4.9, 2.0, 0.0), 0.0);
+        assert!(!clear.front && !clear.truck, "{clear:?}");
+        assert!((clear.clearance_m - 0.3).abs() < 1e-9, "{clear:?}");
+        // Fronts overlap by 10 cm.
+        let hit = w0.contact(&BODY, &Pose2::new(5.3, 2.0, 0.0), 0.0);
+        assert!(hit.front && !hit.rear && hit.truck, "{hit:?}");
+        assert_eq!(hit.clearance_m, 0.0);
+        // Backing into the wall: a contact, not with a truck.
+        let wall = w0.contact(&BODY, &Pose2::new(1.2, 2.0, 0.0), 0.0);
+        assert!(wall.rear && !wall.truck, "{wall:?}");
+        // Side by side, a truck's corner inside the other's outline.
+        let (w0, _, _) = two_trucks(Pose2::new(2.5, 2.9, 0.3));
+        let side = w0.contact(&BODY, &Pose2::new(2.0, 2.0, 0.0), 0.0);
+        assert!(side.truck && (side.front || side.rear), "{side:?}");
     }
 }
