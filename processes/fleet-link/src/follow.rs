@@ -15,13 +15,44 @@
 //! The deliberative layer plans its own path with its A* over the same
 //! roadmap: the route in the order is checked (the link's core refuses a
 //! node or an edge not on the map) and reported, not steered along
-//! (docs/fleet.md says what is missing). An order the layers cannot do is
+//! (docs/fleet.md says what is missing). Traffic control still holds: at
+//! the end of its base, with more of the order not released, the truck is
+//! held by the operator's pause ([`TrafficHold`]) until the base grows. An order the layers cannot do is
 //! rejected whole before the link takes it; a task they refuse or fail
 //! later fails the order, the reason in `state.errors`.
 
 use fleet::link::{self, Link, Measured, Rejection, Verdict};
 use fleet::vda5050 as v;
 use shared::msg::{self, Plan, PlanStatus, SeqState, SequencerState, StepKind, TaskRequest};
+
+/// The truck held at the end of its base: the deliberative layer drives
+/// its own path on through the order's nodes, so the link stops it there
+/// with the operator's pause (the sequencer holds in Paused from any
+/// state) and lets it go with a resume when the manager releases more.
+/// A pause of the manager's own (startPause) is never undone by it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TrafficHold {
+    pub holding: bool,
+}
+
+impl TrafficHold {
+    /// `held_up`: the link stands at the end of its base with more of the
+    /// order not released (`Link::held_up`); `paused`: the manager paused
+    /// it. Some(true) to pause now, Some(false) to resume now.
+    pub fn step(&mut self, held_up: bool, paused: bool) -> Option<bool> {
+        match (self.holding, held_up) {
+            (false, true) => {
+                self.holding = true;
+                Some(true)
+            }
+            (true, false) => {
+                self.holding = false;
+                (!paused).then_some(false)
+            }
+            _ => None,
+        }
+    }
+}
 
 /// The pallet move of the running order, as asked of the deliberative layer.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -631,5 +662,24 @@ mod tests {
         }
         assert_eq!(f.link.errors().len(), 1, "{:?}", f.link.errors());
         assert!(f.work.is_none() && f.link.idle());
+    }
+
+    #[test]
+    fn the_truck_is_held_at_the_end_of_its_base_and_let_go_when_it_grows() {
+        let mut h = TrafficHold::default();
+        assert_eq!(h.step(false, false), None, "driving its base");
+        assert_eq!(
+            h.step(true, false),
+            Some(true),
+            "the end of its base: pause"
+        );
+        assert_eq!(h.step(true, false), None, "once");
+        assert_eq!(h.step(false, false), Some(false), "released: resume");
+        assert_eq!(h.step(false, false), None);
+        // Held, then the manager's startPause: the link's own hold ends
+        // (held_up is false while paused), but it does not resume.
+        assert_eq!(h.step(true, false), Some(true));
+        assert_eq!(h.step(false, true), None);
+        assert!(!h.holding);
     }
 }

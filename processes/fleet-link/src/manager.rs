@@ -482,6 +482,76 @@ fn send(
 /// One query to the manager and its answer.
 fn ask<T: for<'de> Deserialize<'de>>(connect: &str, key: &str, payload: Vec<u8>) -> Result<T> {
     let session = transport::open(&[], &[connect.to_string()])?;
+    ask_on(&session, connect, key, payload)
+}
+
+/// A tool's one session with the manager (`forkmesh fleet sim`): status and
+/// task queries, and every vehicle's state as it goes by.
+pub struct Client {
+    session: zenoh::Session,
+    connect: String,
+    states: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+}
+
+impl Client {
+    pub fn open(connect: &str) -> Result<Self> {
+        let session = transport::open(&[], &[connect.to_string()])?;
+        let states = session
+            .declare_subscriber(keys::every_vehicle(keys::STATE))
+            .wait()
+            .map_err(z)?;
+        Ok(Self {
+            session,
+            connect: connect.to_string(),
+            states,
+        })
+    }
+
+    pub fn status(&self) -> Result<Status> {
+        ask_on(
+            &self.session,
+            &self.connect,
+            keys::MANAGER_STATUS,
+            Vec::new(),
+        )
+    }
+
+    pub fn task(&self, ask: &TaskAsk) -> Result<TaskAnswer> {
+        ask_on(
+            &self.session,
+            &self.connect,
+            keys::MANAGER_TASK,
+            transport::json(ask)?,
+        )
+    }
+
+    /// The vehicles' states received since the last call (serial, state);
+    /// one that does not read is skipped.
+    pub fn states(&self) -> Vec<(String, v::State)> {
+        let mut out = Vec::new();
+        while let Ok(Some(sample)) = self.states.try_recv() {
+            let key = sample.key_expr().as_str();
+            let Some(serial) = keys::serial_of(key, keys::STATE) else {
+                continue;
+            };
+            if let Ok(s) = serde_json::from_slice(&sample.payload().to_bytes()) {
+                out.push((serial.to_string(), s));
+            }
+        }
+        out
+    }
+
+    pub fn close(self) {
+        let _ = self.session.close().wait();
+    }
+}
+
+fn ask_on<T: for<'de> Deserialize<'de>>(
+    session: &zenoh::Session,
+    connect: &str,
+    key: &str,
+    payload: Vec<u8>,
+) -> Result<T> {
     // The connection comes up in the background: ask again until it answers.
     let deadline = Instant::now() + Duration::from_secs(5);
     while Instant::now() < deadline {

@@ -6,7 +6,7 @@
 //! token the manager watches. Its checkpoint holds the order and the
 //! progress, so a restarted link goes on with the same order.
 
-use crate::follow::{Follower, Mesh as Seen};
+use crate::follow::{Follower, Mesh as Seen, TrafficHold};
 use crate::{FleetConfig, keys, transport};
 use anyhow::{Context, Result, anyhow};
 use fleet::graph::Graph;
@@ -148,6 +148,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let mut last_request: Option<Instant> = None;
     let mut corrupt = 0u64;
     let mut seen = Seen::default();
+    let mut hold = TrafficHold::default();
     while mesh.sleep(Duration::from_millis(50)) {
         if announced.is_none_or(|t| t.elapsed() >= ANNOUNCE) {
             connection_header += 1;
@@ -249,6 +250,26 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         for s in steps {
             seen.sequencer = Some(s);
             changed |= follower.follow(&seen);
+        }
+        if let Some(pause) = hold.step(follower.link.held_up(), follower.link.paused()) {
+            let now = shared::clock::now_ns();
+            tracing::info!(
+                "{} at `{}`: {}",
+                if pause { "held" } else { "let go" },
+                graph.nodes[follower.link.node()].name,
+                if pause {
+                    "the end of the base, the rest not released"
+                } else {
+                    "the base grew"
+                }
+            );
+            operator.publish(OperatorCommand {
+                stamp_ns: now,
+                seq: now,
+                pause,
+                resume: !pause,
+                ..Default::default()
+            })?;
         }
         if let Some(r) = follower.pending_request()
             && last_request.is_none_or(|t| t.elapsed() >= REQUEST_AGAIN)
