@@ -29,6 +29,13 @@ pub enum FleetCommand {
     /// Put one VDA 5050 message from a JSON file on a vehicle's key (order
     /// or instantActions), as it is: the vehicle checks it.
     Send(fleet_link::manager::SendArgs),
+    /// The simulator of several trucks in one world: each vehicle's
+    /// devices in DIR/<serial>, its sim/truth in its own domain.
+    World(crate::fleet_sim::WorldArgs),
+    /// Simulate a fleet: the world, N vehicle meshes (`up --fleet`) and
+    /// the manager; runs the mission's tasks and prints a summary per task
+    /// and per vehicle.
+    Sim(crate::fleet_sim::SimArgs),
 }
 
 pub fn run(cmd: FleetCommand) -> Result<()> {
@@ -42,6 +49,11 @@ pub fn run(cmd: FleetCommand) -> Result<()> {
         FleetCommand::Task(args) => fleet_link::manager::task(&args),
         FleetCommand::Status(args) => fleet_link::manager::status(&args),
         FleetCommand::Send(args) => fleet_link::manager::send_file(&args),
+        FleetCommand::World(args) => crate::fleet_sim::world(&args),
+        FleetCommand::Sim(args) => {
+            shared::logging::init("fleet-sim");
+            crate::fleet_sim::sim(args)
+        }
     }
 }
 

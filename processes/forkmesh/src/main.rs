@@ -7,6 +7,7 @@ mod args;
 mod chaos;
 mod drive;
 mod fleet;
+mod fleet_sim;
 mod iox2;
 mod mission;
 mod operator;

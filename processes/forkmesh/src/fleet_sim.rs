@@ -1,0 +1,637 @@
+//! `forkmesh fleet world` and `forkmesh fleet sim`: several trucks in one
+//! simulated world. `world` is the simulator of N vehicles (sim::run_world):
+//! each vehicle's devices in its own folder, its sim/truth in its own
+//! domain. `sim` starts the world, one `forkmesh up --fleet` supervisor per
+//! vehicle (no simulator of its own, pointed at its devices) and the fleet
+//! manager, gives the manager the mission's tasks once every vehicle has
+//! joined, follows them to their end and prints a summary per task and per
+//! vehicle; every child is stopped and its files removed at the end, on
+//! Ctrl-C too.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use fleet::vda5050 as v;
+use fleet_link::manager::{Client, Status, TaskAsk};
+use shared::config::{Mission, VehicleConfig};
+use shared::geometry::Pose2;
+use shared::ipc::{Domain, Mesh};
+use shared::map::Map;
+use shared::topics;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Vehicle `i` (from 1) of a fleet simulation.
+pub fn serial(i: usize) -> String {
+    format!("fm{i:02}")
+}
+
+/// The domain of vehicle `serial` under the world's prefix.
+pub fn vehicle_domain(prefix: &str, serial: &str) -> Result<Domain> {
+    Ok(Domain::new(format!("{prefix}{serial}_"))?)
+}
+
+/// Where each truck starts: truck i (from 1) at the map's station
+/// `park<i>`, O_b on the station, heading its theta_rad.
+pub fn starts(map: &Map, map_file: &Path, n: usize) -> Result<Vec<Pose2>> {
+    (1..=n)
+        .map(|i| {
+            let name = format!("park{i}");
+            let s = map.station(&name).with_context(|| {
+                format!(
+                    "{}: no station `{name}` for truck {i} to start at (a fleet map has \
+                     park1 .. parkN)",
+                    map_file.display()
+                )
+            })?;
+            Ok(Pose2::new(s.x_m, s.y_m, s.theta_rad))
+        })
+        .collect()
+}
+
+#[derive(Args, Debug)]
+pub struct WorldArgs {
+    /// The map (with stations park1 .. parkN, where the trucks start).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// The vehicles' serial numbers, comma-separated.
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub vehicles: Vec<String>,
+    /// Vehicle S's domain is `<prefix>S_`.
+    #[arg(long)]
+    pub prefix: String,
+    /// Vehicle S's device links are in DIR/S (nav200, lrf, plc).
+    #[arg(long)]
+    pub devices: PathBuf,
+}
+
+/// `forkmesh fleet world`: the simulator of several trucks.
+pub fn world(args: &WorldArgs) -> Result<()> {
+    shared::logging::init_process("world");
+    supervisor::die_with_parent();
+    let cfg = VehicleConfig::load_default().context("load the vehicle configuration")?;
+    let map = Map::load(&args.map)?;
+    let starts = starts(&map, &args.map, args.vehicles.len())?;
+    let mut trucks = Vec::new();
+    // No process lock in the vehicles' domains: their supervisors refuse to
+    // start beside any (`Launch::claim`); the prefix is the run's own.
+    for (i, (serial, start)) in args.vehicles.iter().zip(starts).enumerate() {
+        let domain = vehicle_domain(&args.prefix, serial)?;
+        let dir = args.devices.join(serial);
+        let mut c = cfg.clone();
+        c.sim.devices_dir = dir.clone();
+        c.serial.nav200.path = dir.join("nav200");
+        c.serial.lrf.path = dir.join("lrf");
+        c.serial.plc.path = dir.join("plc");
+        c.sim.map = args.map.clone();
+        // Each truck's sensors their own noise.
+        c.sim.seed ^= (i as u64 + 1) * 0x9e37_79b9;
+        tracing::info!(
+            "truck {serial} at ({:.2}, {:.2}, {:.2}) in domain {}, devices in {}",
+            start.x,
+            start.y,
+            start.theta,
+            domain.prefix,
+            dir.display()
+        );
+        trucks.push(sim::WorldTruck {
+            cfg: c,
+            domain,
+            start,
+        });
+    }
+    sim::run_world(map, trucks)
+}
+
+#[derive(Args, Debug)]
+pub struct SimArgs {
+    /// How many trucks (each starts at the map's park<i>).
+    #[arg(long, default_value_t = 3)]
+    pub vehicles: usize,
+    /// The mission: its `[[task]]`s go to the fleet manager.
+    #[arg(long, default_value = "config/missions/fleet.toml")]
+    pub mission: PathBuf,
+    /// The map (default: the mission's).
+    #[arg(long)]
+    pub map: Option<PathBuf>,
+    /// Give up after this long, s.
+    #[arg(long, default_value_t = 1800.0)]
+    pub timeout_s: f64,
+    /// Write the summary as JSON here too.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// The run's folder: logs, devices, the manager's messages (default
+    /// target/forkmesh/fleet-sim-<pid>).
+    #[arg(long)]
+    pub dir: Option<PathBuf>,
+    /// Keep the run's folder instead of removing it at the end.
+    #[arg(long)]
+    pub keep: bool,
+}
+
+/// The children of a run, stopped (SIGINT, then SIGKILL) when dropped, and
+/// the run's folder and domains removed.
+struct Run {
+    dir: PathBuf,
+    keep: bool,
+    children: Vec<(String, Child)>,
+    domains: Vec<Domain>,
+}
+
+impl Run {
+    fn spawn(&mut self, label: &str, cmd: &mut Command) -> Result<()> {
+        let log = std::fs::File::create(self.dir.join(format!("{label}.log")))?;
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("start {label}"))?;
+        self.children.push((label.to_string(), child));
+        Ok(())
+    }
+
+    /// A child that ended by itself (its label and status).
+    fn exited(&mut self) -> Option<String> {
+        self.children.iter_mut().find_map(|(l, c)| {
+            c.try_wait()
+                .ok()
+                .flatten()
+                .map(|s| format!("{l} exited ({s})"))
+        })
+    }
+
+    fn stop(&mut self) {
+        // The vehicles first (their supervisors stop their meshes), the
+        // world and the manager after.
+        for (_, c) in self.children.iter().rev() {
+            // SAFETY: kill on our own child's pid.
+            unsafe {
+                libc::kill(c.id() as i32, libc::SIGINT);
+            }
+        }
+        let deadline = Instant::now() + Duration::from_secs(15);
+        for (label, c) in &mut self.children {
+            loop {
+                match c.try_wait() {
+                    Ok(Some(_)) | Err(_) => break,
+                    Ok(None) if Instant::now() > deadline => {
+                        eprintln!("{label} did not stop: killed");
+                        let _ = c.kill();
+                        let _ = c.wait();
+                        break;
+                    }
+                    Ok(None) => std::thread::sleep(Duration::from_millis(50)),
+                }
+            }
+        }
+        self.children.clear();
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        self.stop();
+        for d in &self.domains {
+            shared::ipc::clean_domain(d);
+        }
+        if self.keep {
+            eprintln!("the run's folder: {}", self.dir.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// One vehicle as the run sees it.
+#[derive(Debug, Default, Clone, serde::Serialize)]
+struct VehicleFigures {
+    serial: String,
+    distance_m: f64,
+    collisions: u32,
+    /// Times it stood at the end of its base waiting for a release, and how long.
+    waits: u32,
+    wait_s: f64,
+    tasks_done: u32,
+    #[serde(skip)]
+    odometer_start: Option<f64>,
+    #[serde(skip)]
+    waiting_since: Option<Instant>,
+}
+
+#[derive(Debug, Default, Clone, serde::Serialize)]
+struct TaskFigures {
+    id: String,
+    pallet: String,
+    from: String,
+    to: String,
+    status: String,
+    /// From the task given to the manager to its end, s.
+    time_s: Option<f64>,
+    /// The pallet's distance from its destination station at the end.
+    error_m: Option<f64>,
+}
+
+#[derive(Debug, Default, serde::Serialize)]
+struct Summary {
+    mission: String,
+    vehicles: Vec<VehicleFigures>,
+    tasks: Vec<TaskFigures>,
+    makespan_s: f64,
+    all_done: bool,
+    collisions: u32,
+}
+
+fn free_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0")?;
+    Ok(l.local_addr()?.port())
+}
+
+/// Waiting for the manager: stopped at a node, the next edge not released,
+/// no action running.
+fn waiting(s: &v::State) -> bool {
+    !s.driving
+        && s.edge_states.first().is_some_and(|e| !e.released)
+        && !s
+            .action_states
+            .iter()
+            .any(|a| a.action_status == v::ActionStatus::Running)
+}
+
+/// `forkmesh fleet sim`.
+pub fn sim(args: SimArgs) -> Result<()> {
+    if args.vehicles == 0 {
+        bail!("--vehicles: 1 or more");
+    }
+    let timeout = crate::args::seconds(&args.timeout_s.to_string())
+        .map(Duration::from_secs_f64)
+        .map_err(|e| anyhow::anyhow!("--timeout-s: {e}"))?;
+    let mission = Mission::load(&args.mission)?;
+    let map_file = args
+        .map
+        .clone()
+        .or_else(|| mission.map.clone())
+        .with_context(|| format!("{}: no map (give --map)", args.mission.display()))?;
+    let map_file = std::path::absolute(&map_file)?;
+    let map = Map::load(&map_file)?;
+    starts(&map, &map_file, args.vehicles)?;
+    for t in &mission.tasks {
+        for s in [&t.from, &t.to] {
+            if map.station(s).is_none() {
+                bail!(
+                    "{}: task {} names station `{s}`, not on {}",
+                    args.mission.display(),
+                    t.pallet,
+                    map_file.display()
+                );
+            }
+        }
+    }
+    let exe = std::env::current_exe()?;
+    let pid = std::process::id();
+    let dir = args
+        .dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("target/forkmesh/fleet-sim-{pid}")));
+    let dir = std::path::absolute(dir)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("logs"))?;
+    let prefix = format!("fs{pid}_");
+    let serials: Vec<String> = (1..=args.vehicles).map(serial).collect();
+    let serial_list = serials.join(",");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let devices = dir.join("devices");
+    let mut run = Run {
+        dir: dir.clone(),
+        keep: args.keep,
+        children: Vec::new(),
+        domains: serials
+            .iter()
+            .map(|s| vehicle_domain(&prefix, s))
+            .collect::<Result<_>>()?,
+    };
+    // The camera's view is rendered (the pallet's tag is measured); the
+    // sensors at the paper's periods, as a mission's default (`up
+    // --sensors paper`): N trucks' renders share the machine.
+    let mut common = vec![
+        format!("sim.map=\"{}\"", map_file.display()),
+        "sim.render_camera=true".to_string(),
+    ];
+    common.extend(
+        crate::up::SensorProfile::Paper
+            .overrides()
+            .iter()
+            .map(|s| s.to_string()),
+    );
+    let set_of = |extra: Vec<String>| -> String {
+        let outer = std::env::var(shared::config::SET_ENV).unwrap_or_default();
+        let mut all: Vec<String> = outer
+            .split(';')
+            .filter(|s| !s.is_empty())
+            .map(String::from)
+            .collect();
+        all.extend(common.iter().cloned());
+        all.extend(extra);
+        all.join(";")
+    };
+    run.spawn(
+        "world",
+        Command::new(&exe)
+            .args(["fleet", "world", "--map"])
+            .arg(&map_file)
+            .args([
+                "--vehicles",
+                serial_list.as_str(),
+                "--prefix",
+                prefix.as_str(),
+            ])
+            .arg("--devices")
+            .arg(&devices)
+            .env(supervisor::PARENT_ENV, pid.to_string())
+            .env(shared::logging::LOG_DIR_ENV, dir.join("logs"))
+            .env(shared::config::SET_ENV, set_of(Vec::new())),
+    )?;
+    // The vehicles' observers: their truth, and the Ctrl-C of this run.
+    let meshes: Vec<Mesh> = run
+        .domains
+        .iter()
+        .map(|d| Mesh::open("fleet-sim", d))
+        .collect::<Result<_, _>>()?;
+    let truths = meshes
+        .iter()
+        .map(|m| m.subscriber(topics::SIM_TRUTH))
+        .collect::<Result<Vec<_>, _>>()?;
+    let started = Instant::now();
+    let ready = |s: &str| {
+        ["nav200", "lrf", "plc"]
+            .iter()
+            .all(|d| devices.join(s).join(d).exists())
+    };
+    while !serials.iter().all(|s| ready(s)) {
+        if !meshes[0].sleep(Duration::from_millis(100)) {
+            return Ok(());
+        }
+        if let Some(e) = run.exited() {
+            bail!("{e}: see {}", dir.join("world.log").display());
+        }
+        if started.elapsed() > Duration::from_secs(60) {
+            bail!("the world's devices did not appear within 60 s");
+        }
+    }
+    for (s, d) in serials.iter().zip(&run.domains.clone()) {
+        let mut set = shared::config::device_overrides(&devices.join(s));
+        set.extend([
+            format!("fleet.serial=\"{s}\""),
+            format!("fleet.connect=[\"{endpoint}\"]"),
+            "fleet.listen=[\"tcp/127.0.0.1:0\"]".to_string(),
+        ]);
+        run.spawn(
+            s,
+            Command::new(&exe)
+                .args(["up", "--fleet"])
+                .env("FORKMESH_PREFIX", &d.prefix)
+                .env(shared::logging::LOG_DIR_ENV, dir.join("logs").join(s))
+                .env(shared::config::SET_ENV, set_of(set)),
+        )?;
+    }
+    run.spawn(
+        "manager",
+        Command::new(&exe)
+            .args(["fleet", "run", "--map"])
+            .arg(&map_file)
+            .args([
+                "--vehicles",
+                serial_list.as_str(),
+                "--listen",
+                endpoint.as_str(),
+            ])
+            .arg("--messages")
+            .arg(dir.join("messages"))
+            .env(shared::logging::LOG_DIR_ENV, dir.join("logs")),
+    )?;
+    std::fs::create_dir_all(dir.join("messages"))?;
+    println!(
+        "fleet sim: {} truck(s), mission `{}` ({} tasks), map {}, manager on {endpoint}",
+        args.vehicles,
+        mission.name,
+        mission.tasks.len(),
+        map_file.display()
+    );
+    // Every vehicle joined (its first state seen by the manager).
+    let client = Client::open(&endpoint)?;
+    let status = |_: &str| client.status().ok();
+    loop {
+        if !meshes[0].sleep(Duration::from_millis(500)) {
+            println!("interrupted");
+            return Ok(());
+        }
+        if let Some(e) = run.exited() {
+            bail!("{e} before every vehicle joined: see {}", dir.display());
+        }
+        if started.elapsed() > Duration::from_secs(180) {
+            bail!(
+                "not every vehicle joined within 180 s: see {}",
+                dir.display()
+            );
+        }
+        if status(&endpoint)
+            .is_some_and(|s: Status| s.vehicles.iter().all(|v| v.connection == "online"))
+        {
+            break;
+        }
+    }
+    println!(
+        "every vehicle joined after {:.0} s",
+        started.elapsed().as_secs_f64()
+    );
+    let mut figures: Vec<VehicleFigures> = serials
+        .iter()
+        .map(|s| VehicleFigures {
+            serial: s.clone(),
+            ..Default::default()
+        })
+        .collect();
+    let t0 = Instant::now();
+    let mut ids = Vec::new();
+    for t in &mission.tasks {
+        let a = client.task(&TaskAsk {
+            pallet: t.pallet.clone(),
+            from: t.from.clone(),
+            to: t.to.clone(),
+        })?;
+        if !a.accepted {
+            bail!("task {} refused by the manager: {}", t.pallet, a.reason);
+        }
+        ids.push(a.id);
+    }
+    let mut ended: BTreeMap<String, f64> = BTreeMap::new();
+    let mut last = Status::default();
+    let mut last_line = Instant::now();
+    loop {
+        if !meshes[0].sleep(Duration::from_millis(200)) {
+            println!("interrupted");
+            break;
+        }
+        if let Some(e) = run.exited() {
+            eprintln!("{e}: stopping (see {})", dir.display());
+            break;
+        }
+        for (serial, s) in client.states() {
+            let Some(f) = figures.iter_mut().find(|f| f.serial == serial) else {
+                continue;
+            };
+            match (waiting(&s), f.waiting_since) {
+                (true, None) => {
+                    f.waits += 1;
+                    f.waiting_since = Some(Instant::now());
+                }
+                (false, Some(since)) => {
+                    f.wait_s += since.elapsed().as_secs_f64();
+                    f.waiting_since = None;
+                }
+                _ => {}
+            }
+        }
+        for (f, truth) in figures.iter_mut().zip(&truths) {
+            if let Ok(Some(t)) = truth.latest() {
+                let start = *f.odometer_start.get_or_insert(t.odometer_m);
+                f.distance_m = t.odometer_m - start;
+                f.collisions = t.collisions;
+            }
+        }
+        if let Some(s) = status(&endpoint) {
+            for t in &s.tasks {
+                let end = t.status.starts_with("done")
+                    || t.status.starts_with("failed")
+                    || t.status.starts_with("stranded")
+                    || t.status.starts_with("cut off")
+                    || t.status == "cancelled";
+                if end && !ended.contains_key(&t.id) {
+                    let at = t0.elapsed().as_secs_f64();
+                    println!("{:>7.1} s  task {} ({}): {}", at, t.id, t.pallet, t.status);
+                    ended.insert(t.id.clone(), at);
+                }
+            }
+            last = s;
+        }
+        if last_line.elapsed() > Duration::from_secs(10) {
+            last_line = Instant::now();
+            let line: Vec<String> = last
+                .vehicles
+                .iter()
+                .map(|v| {
+                    format!(
+                        "{} {} {}",
+                        v.serial,
+                        v.node,
+                        v.load.as_deref().unwrap_or("-")
+                    )
+                })
+                .collect();
+            println!(
+                "{:>7.1} s  {}/{} tasks ended; {}",
+                t0.elapsed().as_secs_f64(),
+                ended.len(),
+                ids.len(),
+                line.join(", ")
+            );
+        }
+        if ended.len() >= ids.len() {
+            break;
+        }
+        if t0.elapsed() > timeout {
+            println!("timed out after {:.0} s", timeout.as_secs_f64());
+            break;
+        }
+    }
+    let makespan = ended.values().copied().fold(0.0, f64::max);
+    for f in &mut figures {
+        if let Some(since) = f.waiting_since.take() {
+            f.wait_s += since.elapsed().as_secs_f64();
+        }
+    }
+    // The pallets where the world has them (every truck's truth carries them all).
+    let world = truths.iter().find_map(|t| t.latest().ok().flatten());
+    let mut summary = Summary {
+        mission: mission.name.clone(),
+        makespan_s: makespan,
+        ..Default::default()
+    };
+    for (id, t) in ids.iter().zip(&mission.tasks) {
+        let line = last.tasks.iter().find(|k| &k.id == id);
+        let status = line.map_or("unknown".to_string(), |k| k.status.clone());
+        if let Some(v) = status.strip_prefix("done by ")
+            && let Some(f) = figures.iter_mut().find(|f| f.serial == v)
+        {
+            f.tasks_done += 1;
+        }
+        let error_m = world.as_ref().and_then(|w| {
+            let i = map.pallets.iter().position(|p| p.name == t.pallet)?;
+            let p = w.pallets().get(i)?;
+            let s = map.station(&t.to)?;
+            Some((p.x_m - s.x_m).hypot(p.y_m - s.y_m))
+        });
+        summary.tasks.push(TaskFigures {
+            id: id.clone(),
+            pallet: t.pallet.clone(),
+            from: t.from.clone(),
+            to: t.to.clone(),
+            status,
+            time_s: ended.get(id).copied(),
+            error_m,
+        });
+    }
+    summary.all_done = summary.tasks.iter().all(|t| t.status.starts_with("done"));
+    summary.collisions = figures.iter().map(|f| f.collisions).sum();
+    summary.vehicles = figures;
+    print_summary(&summary);
+    if let Some(file) = &args.summary {
+        std::fs::write(file, serde_json::to_string_pretty(&summary)?)
+            .with_context(|| format!("write {}", file.display()))?;
+    }
+    client.close();
+    // The observers' ports and nodes go before the domains are cleaned.
+    drop(truths);
+    drop(meshes);
+    drop(run);
+    if !summary.all_done {
+        bail!("not every task was done");
+    }
+    Ok(())
+}
+
+fn print_summary(s: &Summary) {
+    println!();
+    println!(
+        "mission `{}`: makespan {:.1} s, {} collision(s)",
+        s.mission, s.makespan_s, s.collisions
+    );
+    println!(
+        "{:<5} {:<7} {:<12} {:<12} {:>8} {:>8}  status",
+        "task", "pallet", "from", "to", "time s", "error m"
+    );
+    for t in &s.tasks {
+        let opt = |v: Option<f64>, p: usize| v.map_or("-".into(), |v| format!("{v:.p$}"));
+        println!(
+            "{:<5} {:<7} {:<12} {:<12} {:>8} {:>8}  {}",
+            t.id,
+            t.pallet,
+            t.from,
+            t.to,
+            opt(t.time_s, 1),
+            opt(t.error_m, 3),
+            t.status
+        );
+    }
+    println!(
+        "{:<8} {:>6} {:>11} {:>6} {:>7} {:>11}",
+        "vehicle", "tasks", "distance m", "waits", "wait s", "collisions"
+    );
+    for v in &s.vehicles {
+        println!(
+            "{:<8} {:>6} {:>11.1} {:>6} {:>7.1} {:>11}",
+            v.serial, v.tasks_done, v.distance_m, v.waits, v.wait_s, v.collisions
+        );
+    }
+}
