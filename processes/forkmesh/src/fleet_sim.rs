@@ -466,6 +466,8 @@ pub fn sim(args: SimArgs) -> Result<()> {
         ids.push(a.id);
     }
     let mut ended: BTreeMap<String, f64> = BTreeMap::new();
+    // The last truth of each truck (`latest` gives only a new one).
+    let mut seen: Vec<Option<shared::msg::SimTruth>> = vec![None; truths.len()];
     let mut last = Status::default();
     let mut last_line = Instant::now();
     loop {
@@ -493,11 +495,12 @@ pub fn sim(args: SimArgs) -> Result<()> {
                 _ => {}
             }
         }
-        for (f, truth) in figures.iter_mut().zip(&truths) {
+        for ((f, truth), last) in figures.iter_mut().zip(&truths).zip(&mut seen) {
             if let Ok(Some(t)) = truth.latest() {
                 let start = *f.odometer_start.get_or_insert(t.odometer_m);
                 f.distance_m = t.odometer_m - start;
                 f.collisions = t.collisions;
+                *last = Some(t);
             }
         }
         if let Some(s) = status(&endpoint) {
@@ -552,7 +555,7 @@ pub fn sim(args: SimArgs) -> Result<()> {
         }
     }
     // The pallets where the world has them (every truck's truth carries them all).
-    let world = truths.iter().find_map(|t| t.latest().ok().flatten());
+    let world = seen.iter().flatten().max_by_key(|t| t.stamp_ns);
     let mut summary = Summary {
         mission: mission.name.clone(),
         makespan_s: makespan,
@@ -566,7 +569,7 @@ pub fn sim(args: SimArgs) -> Result<()> {
         {
             f.tasks_done += 1;
         }
-        let error_m = world.as_ref().and_then(|w| {
+        let error_m = world.and_then(|w| {
             let i = map.pallets.iter().position(|p| p.name == t.pallet)?;
             let p = w.pallets().get(i)?;
             let s = map.station(&t.to)?;
