@@ -193,8 +193,11 @@ impl Run {
 impl Drop for Run {
     fn drop(&mut self) {
         self.stop();
+        // Every child is gone: the domains' files and their process locks
+        // (a supervisor's lock folder would otherwise stay in /tmp/forkmesh).
         for d in &self.domains {
             shared::ipc::clean_domain(d);
+            shared::lock::remove_dir(d);
         }
         if self.keep {
             eprintln!("the run's folder: {}", self.dir.display());
