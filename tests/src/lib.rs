@@ -554,3 +554,24 @@ impl TestMesh {
         wait_until(timeout, f).unwrap_or_else(|| panic!("{what}\n{}", self.logs()))
     }
 }
+
+/// The messages the fleet manager wrote to `dir` (`fleet run --messages`:
+/// files `<n>-<topic>-<serial>.json`) of one topic, and of one vehicle when
+/// `serial` is given, in their order.
+pub fn manager_messages(dir: &Path, topic: &str, serial: Option<&str>) -> Vec<serde_json::Value> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
+                let mut parts = n.trim_end_matches(".json").split('-');
+                parts.nth(1) == Some(topic) && serial.is_none_or(|s| parts.next() == Some(s))
+            })
+        })
+        .collect();
+    files.sort();
+    files
+        .iter()
+        .filter_map(|p| serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok())
+        .collect()
+}

@@ -11,7 +11,6 @@ use harness::pyenv::validate_vda5050;
 use harness::{TestMesh, all_ready, pids, wait_until, warehouse_with_start};
 use serde_json::Value as Json;
 use shared::topics;
-use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 const SERIAL: &str = "fm01";
@@ -41,24 +40,6 @@ fn vehicle(s: &Json) -> &Json {
         .iter()
         .find(|v| v["serial"] == SERIAL)
         .unwrap_or_else(|| panic!("no {SERIAL} in {s:#}"))
-}
-
-/// The messages the manager wrote, of one topic, in their order.
-fn messages(dir: &Path, topic: &str) -> Vec<Json> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.split('-').nth(1) == Some(topic))
-        })
-        .collect();
-    files.sort();
-    files
-        .iter()
-        .filter_map(|p| serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok())
-        .collect()
 }
 
 /// A pallet move from where the vehicle stands (`v4`) to a node not on
@@ -139,13 +120,15 @@ fn a_task_given_to_the_manager_is_done_by_the_vehicle_over_zenoh_and_its_loss_is
     );
     assert!(ok, "{text}");
     let rejected = wait_until(Duration::from_secs(20), || {
-        messages(&wire, "state").into_iter().find(|s| {
-            s["errors"].as_array().unwrap().iter().any(|e| {
-                e["errorDescription"]
-                    .as_str()
-                    .is_some_and(|d| d.contains("unknown node `nowhere`"))
+        harness::manager_messages(&wire, "state", None)
+            .into_iter()
+            .find(|s| {
+                s["errors"].as_array().unwrap().iter().any(|e| {
+                    e["errorDescription"]
+                        .as_str()
+                        .is_some_and(|d| d.contains("unknown node `nowhere`"))
+                })
             })
-        })
     })
     .unwrap_or_else(|| panic!("no state rejects the order\n{}", t.logs()));
     let e = &rejected["errors"][0];
@@ -218,13 +201,13 @@ fn a_task_given_to_the_manager_is_done_by_the_vehicle_over_zenoh_and_its_loss_is
     assert_eq!(world.collisions, 0, "collisions");
 
     // The order and the vehicle's progress, as the manager saw them.
-    let orders = messages(&wire, "order");
+    let orders = harness::manager_messages(&wire, "order", None);
     assert!(
         orders.len() >= 2,
         "an order and its updates: {}",
         orders.len()
     );
-    let states = messages(&wire, "state");
+    let states = harness::manager_messages(&wire, "state", None);
     let last = states.last().unwrap();
     assert_eq!(last["orderId"], "fm01-1");
     assert_eq!(last["lastNodeId"], "drop");
@@ -259,7 +242,7 @@ fn a_task_given_to_the_manager_is_done_by_the_vehicle_over_zenoh_and_its_loss_is
     assert_eq!(vehicle(&after)["connection"], "lost", "{after:#}");
 
     // Every message on the wire against the official schemas.
-    let connections: Vec<String> = messages(&wire, "connection")
+    let connections: Vec<String> = harness::manager_messages(&wire, "connection", None)
         .iter()
         .map(|c| c["connectionState"].as_str().unwrap().to_string())
         .collect();

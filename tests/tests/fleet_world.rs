@@ -10,25 +10,6 @@ use serde_json::Value as Json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// The manager's messages of one topic from one vehicle, in their order.
-fn messages(dir: &Path, topic: &str, serial: &str) -> Vec<Json> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| {
-            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
-                let mut parts = n.trim_end_matches(".json").split('-');
-                parts.nth(1) == Some(topic) && parts.next() == Some(serial)
-            })
-        })
-        .collect();
-    files.sort();
-    files
-        .iter()
-        .filter_map(|p| serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok())
-        .collect()
-}
-
 /// A mission of these tasks on the fleet map, in the test's folder.
 fn mission(t: &TestMesh, tasks: &[(&str, &str, &str)]) -> PathBuf {
     let map = harness::repo_root().join("config/maps/fleet.toml");
@@ -114,9 +95,9 @@ fn two_trucks_on_crossing_routes_one_waits_at_a_node_both_done_no_collision() {
     // manager's promise; here: the truck stood at a node, not in a lane).
     let wire = run.join("messages");
     for serial in ["fm01", "fm02"] {
-        let states = messages(&wire, "state", serial);
+        let states = harness::manager_messages(&wire, "state", Some(serial));
         assert!(!states.is_empty(), "no state of {serial}");
-        let orders = messages(&wire, "order", serial);
+        let orders = harness::manager_messages(&wire, "order", Some(serial));
         let node_at = |id: &str| {
             orders.iter().find_map(|o| {
                 o["nodes"].as_array().unwrap().iter().find_map(|n| {
