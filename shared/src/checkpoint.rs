@@ -47,6 +47,19 @@ pub trait Consistent {
     fn check(&self) -> Result<(), String>;
 }
 
+/// A [`Consistent`] rule: counters are at most half their type's range
+/// (`half`), so a successor has room to count on for longer than any mission
+/// runs. The first counter past it is named.
+pub fn room_to_count<T: PartialOrd + std::fmt::Display + Copy>(
+    counters: &[(&str, T)],
+    half: T,
+) -> Result<(), String> {
+    match counters.iter().find(|(_, v)| *v > half) {
+        Some((what, v)) => Err(format!("{what} {v} leaves no room to count on")),
+        None => Ok(()),
+    }
+}
+
 /// A checkpoint's bytes (postcard).
 pub fn encode<T: Serialize>(value: &T) -> std::io::Result<Vec<u8>> {
     postcard::to_stdvec(value).map_err(std::io::Error::other)
@@ -207,6 +220,16 @@ impl<T> Drop for Background<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_counter_past_half_its_range_is_named() {
+        let half = u32::MAX / 2;
+        assert_eq!(room_to_count(&[("a", 1u32), ("b", half)], half), Ok(()));
+        assert_eq!(
+            room_to_count(&[("a", 1u32), ("b", half + 1)], half),
+            Err(format!("b {} leaves no room to count on", half + 1))
+        );
+    }
 
     #[derive(Debug, PartialEq, serde::Serialize, serde::Deserialize)]
     struct S {

@@ -52,9 +52,6 @@ pub struct State {
     reason: String,
 }
 
-/// Counters of a checkpoint may be at most this: room to count on.
-const HALF_U32: u32 = u32::MAX / 2;
-
 impl shared::checkpoint::Consistent for State {
     /// The counts agree (every accepted task is done, running, queued or
     /// failed: `cancel` subtracts the running and queued ones from the total
@@ -75,18 +72,17 @@ impl shared::checkpoint::Consistent for State {
         if self.next_id == 0 {
             return Err("next_id 0 (task ids start at 1)".into());
         }
-        for (what, v) in [
-            ("next_id", self.next_id),
-            ("tasks_total", self.tasks_total),
-            ("replans", self.replans),
-            ("revision", self.revision),
-            ("seen_replans", self.seen_replans),
-            ("seen_completed", self.seen_completed),
-        ] {
-            if v > HALF_U32 {
-                return Err(format!("{what} {v} leaves no room to count on"));
-            }
-        }
+        shared::checkpoint::room_to_count(
+            &[
+                ("next_id", self.next_id),
+                ("tasks_total", self.tasks_total),
+                ("replans", self.replans),
+                ("revision", self.revision),
+                ("seen_replans", self.seen_replans),
+                ("seen_completed", self.seen_completed),
+            ],
+            u32::MAX / 2,
+        )?;
         if let Some(r) = &self.running {
             if r.id == 0 || r.id >= self.next_id {
                 return Err(format!(

@@ -6,15 +6,10 @@
 //! breaks a rule is refused with a log line and the process starts fresh.
 
 use crate::core::Resume;
-use shared::checkpoint::Consistent;
+use shared::checkpoint::{Consistent, room_to_count};
 use shared::geometry::Pose2;
 use shared::map::MAX_COORD_M;
 use shared::msg::{MAX_STEPS, MAX_VIA_POINTS, SeqState, StepKind, direction};
-
-/// Counters may be at most half their type's range: there is room to count
-/// on for longer than any mission runs.
-const HALF_U64: u64 = u64::MAX / 2;
-const HALF_U32: u32 = u32::MAX / 2;
 
 /// More recovery steps than a missed engagement ever queues.
 const MAX_EXTRA: usize = 16;
@@ -64,26 +59,24 @@ impl Consistent for Resume {
         {
             return Err("an engage goal that is not a place".into());
         }
-        for (what, v) in [
-            ("command_seq", self.command_seq),
-            ("transitions", self.transitions),
-        ] {
-            if v > HALF_U64 {
-                return Err(format!("{what} {v} leaves no room to count on"));
-            }
-        }
-        for (what, v) in [
-            ("replan_requests", self.replan_requests),
-            ("tasks_completed", self.tasks_completed),
-            ("engage_attempts", self.engage_attempts),
-            ("missed_engagements", self.missed_engagements),
-            ("task_id", self.task_id),
-            ("revision", self.revision),
-        ] {
-            if v > HALF_U32 {
-                return Err(format!("{what} {v} leaves no room to count on"));
-            }
-        }
+        room_to_count(
+            &[
+                ("command_seq", self.command_seq),
+                ("transitions", self.transitions),
+            ],
+            u64::MAX / 2,
+        )?;
+        room_to_count(
+            &[
+                ("replan_requests", self.replan_requests),
+                ("tasks_completed", self.tasks_completed),
+                ("engage_attempts", self.engage_attempts),
+                ("missed_engagements", self.missed_engagements),
+                ("task_id", self.task_id),
+                ("revision", self.revision),
+            ],
+            u32::MAX / 2,
+        )?;
         Ok(())
     }
 }
