@@ -7,7 +7,7 @@
 use crate::{keys, transport};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
-use fleet::graph::Graph;
+use fleet::graph::{Footprint, Graph};
 use fleet::traffic::{Manager, Outgoing, Resource, Task, TaskStatus};
 use fleet::vda5050 as v;
 use serde::{Deserialize, Serialize};
@@ -41,6 +41,12 @@ pub struct RunArgs {
     /// Stop once every task is done or failed, and this many were given.
     #[arg(long)]
     pub exit_after: Option<usize>,
+    /// The trucks' vehicle.toml: their outline makes the zones of traffic
+    /// control (nodes where two standing trucks would touch are one).
+    /// Default: vehicle.toml of the config folder (FORKMESH_CONFIG_DIR, else
+    /// config/).
+    #[arg(long)]
+    pub vehicle: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -258,10 +264,19 @@ impl Wire {
 
 pub fn run(args: RunArgs, stop: &AtomicBool) -> Result<()> {
     let map = Map::load(&args.map)?;
+    let truck = match &args.vehicle {
+        Some(f) => shared::config::VehicleConfig::load(f)?,
+        None => shared::config::VehicleConfig::load_default()?,
+    };
+    let footprint = Footprint::of(&truck.geometry, truck.mission.approach_m);
     let graph = Arc::new(
         Graph::from_map_with_stations(&map)
-            .with_context(|| format!("the roadmap of {}", args.map.display()))?,
+            .with_context(|| format!("the roadmap of {}", args.map.display()))?
+            .zoned(&map, &footprint),
     );
+    for z in graph.zones() {
+        println!("zone (one truck at a time): {}", z.join(" "));
+    }
     let mut mgr = Manager::new(graph);
     // The vehicles' layers take pallet moves, not bare drives: no drive home.
     mgr.go_home = false;

@@ -3,6 +3,15 @@
 //! generated grid warehouse for tests and the bench. Node and edge names are
 //! the VDA 5050 `nodeId` and `edgeId`; an edge is one lane shared by both
 //! directions, so it is one resource for traffic control.
+//!
+//! Zones. A truck standing at a node covers more than the node: at a
+//! station it waits and turns at the approach pose, its rear toward the
+//! aisle, and at a crossing it may turn on the spot. Nodes whose covered
+//! disks overlap are one zone ([`Graph::zoned`]), and traffic control holds
+//! a zone as one resource: on config/maps/fleet.toml a truck at station b1
+//! reaches 0.5 m past the middle aisle's crossing m_b, so b1, m_b and b2
+//! (across the aisle) are one zone, and no truck is let into m_b while
+//! another stands at b1.
 
 use pathfinding::prelude::{dijkstra, dijkstra_all};
 use shared::map::Map;
@@ -35,12 +44,39 @@ pub enum GraphError {
     DuplicateEdge(usize, String, String),
 }
 
+/// What a standing truck covers, for the zones of [`Graph::zoned`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Footprint {
+    /// The disk a truck covers turning on the spot about O_b: to the
+    /// farthest corner of its outline, fork included, m.
+    pub radius_m: f64,
+    /// O_b to the front of the body, m.
+    pub front_m: f64,
+    /// The carriage's distance to a pallet's face at the approach pose for
+    /// a station that gives none (mission.approach_m), m.
+    pub approach_m: f64,
+}
+
+impl Footprint {
+    pub fn of(g: &shared::config::Geometry, approach_m: f64) -> Self {
+        let half = g.width_m / 2.0;
+        let ahead = g.front_m.max(g.fork_length_m);
+        Self {
+            radius_m: ahead.max(g.rear_m).hypot(half),
+            front_m: g.front_m,
+            approach_m,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Default)]
 pub struct Graph {
     pub nodes: Vec<GraphNode>,
     pub edges: Vec<GraphEdge>,
     /// Per node: (neighbour, edge).
     adjacent: Vec<Vec<(usize, usize)>>,
+    /// Per node: its zone, the zone's first node (itself unless zoned).
+    zone: Vec<usize>,
     by_name: HashMap<String, usize>,
     edge_by_name: HashMap<String, usize>,
 }
@@ -158,6 +194,7 @@ impl Graph {
             y_m,
         });
         self.adjacent.push(Vec::new());
+        self.zone.push(i);
         self.by_name.insert(name.into(), i);
         Ok(i)
     }
@@ -177,6 +214,69 @@ impl Graph {
         self.adjacent[a].push((b, e));
         self.adjacent[b].push((a, e));
         e
+    }
+
+    /// Join into zones the nodes where two standing trucks would touch:
+    /// each node's stand point (a via point itself; a station its approach
+    /// pose, `front_m + approach_m` back from the face as the deliberative
+    /// layer puts the truck there) covers a disk of the footprint's radius,
+    /// and nodes whose disks overlap are one zone (transitively).
+    pub fn zoned(mut self, map: &Map, fp: &Footprint) -> Self {
+        let stand: Vec<(f64, f64)> = self
+            .nodes
+            .iter()
+            .map(|n| match map.station(&n.name) {
+                Some(s) => {
+                    let back = fp.front_m + s.approach_m.unwrap_or(fp.approach_m);
+                    (
+                        s.x_m - back * s.theta_rad.cos(),
+                        s.y_m - back * s.theta_rad.sin(),
+                    )
+                }
+                None => (n.x_m, n.y_m),
+            })
+            .collect();
+        let n = self.nodes.len();
+        let mut parent: Vec<usize> = (0..n).collect();
+        fn root(p: &mut [usize], mut i: usize) -> usize {
+            while p[i] != i {
+                p[i] = p[p[i]];
+                i = p[i];
+            }
+            i
+        }
+        for a in 0..n {
+            for b in a + 1..n {
+                let d = (stand[a].0 - stand[b].0).hypot(stand[a].1 - stand[b].1);
+                if d < 2.0 * fp.radius_m {
+                    let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+                    parent[ra.max(rb)] = ra.min(rb);
+                }
+            }
+        }
+        // The zone's first node names it (a via point before its stations).
+        self.zone = (0..n).map(|i| root(&mut parent, i)).collect();
+        self
+    }
+
+    /// The zone of node `n` (see [`Graph::zoned`]).
+    pub fn zone(&self, n: usize) -> usize {
+        self.zone[n]
+    }
+
+    /// The zones of more than one node, each as its nodes' names.
+    pub fn zones(&self) -> Vec<Vec<&str>> {
+        let mut out: Vec<Vec<&str>> = Vec::new();
+        for z in 0..self.nodes.len() {
+            let members: Vec<&str> = (0..self.nodes.len())
+                .filter(|&i| self.zone[i] == z)
+                .map(|i| self.nodes[i].name.as_str())
+                .collect();
+            if members.len() > 1 {
+                out.push(members);
+            }
+        }
+        out
     }
 
     pub fn node(&self, name: &str) -> Option<usize> {
@@ -295,6 +395,48 @@ mod tests {
         // pickup (27.5, 11.8) is 4.5 m from v4; drop (14, 8.2) 3.6 m below v5.
         assert_eq!((ends(pickup), ends(drop)), (vec!["v4"], vec!["v5"]));
         assert!((g.edges[g.edge("v4-pickup").unwrap()].length_m - 4.5).abs() < 1e-9);
+    }
+
+    fn fleet_zones() -> Graph {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let map = Map::load(&root.join("config/maps/fleet.toml")).unwrap();
+        let truck = shared::config::VehicleConfig::load(&root.join("config/vehicle.toml")).unwrap();
+        let fp = Footprint::of(&truck.geometry, truck.mission.approach_m);
+        // 1.55 m of rear and 0.5 m of half width: a disk of 1.63 m.
+        assert!((fp.radius_m - 1.55f64.hypot(0.5)).abs() < 1e-9, "{fp:?}");
+        Graph::from_map_with_stations(&map)
+            .unwrap()
+            .zoned(&map, &fp)
+    }
+
+    #[test]
+    fn a_station_whose_standing_truck_reaches_the_crossing_shares_its_zone() {
+        let g = fleet_zones();
+        let zone = |n: &str| g.zone(g.node(n).unwrap());
+        // At b1 the truck stands 1.85 m off the face (8.6 + 1.85 = 10.45),
+        // 1.05 m from m_b; at b2 across the aisle 1.05 m from it too.
+        assert_eq!(zone("b1"), zone("m_b"));
+        assert_eq!(zone("b2"), zone("m_b"));
+        assert_eq!(zone("b0"), zone("s_b"));
+        // b0 and b1 are the rack's two faces: 4.9 m apart where the trucks
+        // stand, the rack between them.
+        assert_ne!(zone("b0"), zone("b1"));
+        // Crossings 7.5 m apart are zones of their own.
+        assert_ne!(zone("m_b"), zone("m_c"));
+        assert_ne!(zone("m_c"), zone("s_c"));
+        // A zone is named by a via point, and the trucks' parking places
+        // (their approach poses behind the wall) are their own.
+        assert_eq!(g.nodes[zone("b1")].name, "m_b");
+        assert_ne!(zone("park1"), zone("s_a"));
+        let zones = g.zones();
+        assert!(zones.contains(&vec!["m_b", "b1", "b2"]), "{zones:?}");
+    }
+
+    #[test]
+    fn without_zones_every_node_is_its_own() {
+        let g = Graph::grid(3, 2, 2.0);
+        assert!(g.zones().is_empty());
+        assert!((0..g.nodes.len()).all(|n| g.zone(n) == n));
     }
 
     #[test]

@@ -207,19 +207,20 @@ impl World {
         self.check()
     }
 
-    /// Where each vehicle is: its node, or its edge and the node it drives to.
+    /// Where each vehicle is: its node, or its edge and the node it drives
+    /// to (a node as its zone, which traffic control holds whole).
     pub fn occupied(&self, i: usize) -> Vec<Resource> {
         let l = &self.links[i];
-        let mut r = vec![Resource::Node(l.node())];
+        let g = self.manager.graph();
+        let mut r = vec![Resource::Node(g.zone(l.node()))];
         if let Some(e) = l.on_edge() {
-            let g = self.manager.graph();
             let next = if g.edges[e].a == l.node() {
                 g.edges[e].b
             } else {
                 g.edges[e].a
             };
             r.push(Resource::Edge(e));
-            r.push(Resource::Node(next));
+            r.push(Resource::Node(g.zone(next)));
         }
         r
     }
@@ -236,7 +237,10 @@ impl World {
         };
         for i in 0..self.links.len() {
             for r in self.occupied(i) {
-                if let Some(o) = at.insert(r, i) {
+                // (Both ends of a spur may be one zone.)
+                if let Some(o) = at.insert(r, i)
+                    && o != i
+                {
                     return Err(format!(
                         "t={} ms: {} and {} both on {}",
                         self.now_ms,

@@ -588,3 +588,76 @@ fn stress_many_seeds_and_losses() {
         locked.len()
     );
 }
+
+/// The fleet map as the manager of `forkmesh fleet sim` sees it: stations
+/// as spurs, nodes zoned by the trucks' outline of config/vehicle.toml.
+fn fleet_map_world() -> World {
+    use crate::graph::Footprint;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let map = shared::map::Map::load(&root.join("config/maps/fleet.toml")).unwrap();
+    let truck = shared::config::VehicleConfig::load(&root.join("config/vehicle.toml")).unwrap();
+    let fp = Footprint::of(&truck.geometry, truck.mission.approach_m);
+    let g = Graph::from_map_with_stations(&map)
+        .unwrap()
+        .zoned(&map, &fp);
+    let mut w = World::new(
+        Arc::new(g),
+        &[("fm01", "park1"), ("fm02", "park2"), ("fm03", "park3")],
+    )
+    .unwrap();
+    // As in the mesh: a truck waits where its last drop left it.
+    w.manager.go_home = false;
+    let mission = shared::config::Mission::load(&root.join("config/missions/fleet.toml")).unwrap();
+    for (i, t) in mission.tasks.iter().enumerate() {
+        w.task(&format!("t{}", i + 1), &t.pallet, &t.from, &t.to)
+            .unwrap();
+    }
+    w
+}
+
+/// The stall of the first three-truck run in the simulator: fm01 stood at
+/// b1 (its rear 0.5 m past the crossing m_b) while m_b was released to
+/// fm03, which met it there. With b1, m_b and b2 one zone, no truck is
+/// let into m_b while another stands at b1 or b2, and `check` (every tick)
+/// finds no two trucks in one zone.
+#[test]
+fn the_fleet_mission_on_the_fleet_map_keeps_one_truck_per_zone_and_finishes() {
+    let mut w = fleet_map_world();
+    let mut b1_and_m_b = false;
+    let (b1, m_b) = {
+        let g = w.manager.graph();
+        (g.node("b1").unwrap(), g.node("m_b").unwrap())
+    };
+    while !(w.manager.settled() && w.manager.at_rest()) {
+        w.tick()
+            .unwrap_or_else(|e| panic!("{e}: {:?}", done_by(&w)));
+        assert!(
+            w.now_ms < 1_766_361_600_000 + 1_800_000,
+            "{:?}",
+            done_by(&w)
+        );
+        // Never one truck standing at b1 while another drives to m_b.
+        let at: Vec<Vec<usize>> = (0..3)
+            .map(|i| {
+                let l = &w.links[i];
+                let g = w.manager.graph();
+                let mut n = vec![l.node()];
+                if let Some(e) = l.on_edge() {
+                    n.push(g.edges[e].a);
+                    n.push(g.edges[e].b);
+                }
+                n
+            })
+            .collect();
+        for i in 0..3 {
+            for j in 0..3 {
+                if i != j && at[i] == [b1] && at[j].contains(&m_b) {
+                    b1_and_m_b = true;
+                }
+            }
+        }
+    }
+    assert!(all_done(&w), "{:?}", done_by(&w));
+    assert!(!b1_and_m_b, "a truck at b1 while another used m_b");
+    assert!(w.max_waiting > 0, "traffic control had no work");
+}

@@ -202,9 +202,10 @@ impl Manager {
         &self.graph
     }
 
+    /// The index of a resource in the queues: a node's is its zone's.
     fn res(&self, r: Resource) -> usize {
         match r {
-            Resource::Node(n) => n,
+            Resource::Node(n) => self.graph.zone(n),
             Resource::Edge(e) => self.graph.nodes.len() + e,
         }
     }
@@ -589,6 +590,18 @@ impl Manager {
         for (n, b) in self.lost_places().into_iter().enumerate() {
             blocked[n] |= b;
         }
+        self.whole_zones(blocked)
+    }
+
+    /// A node blocked blocks every node of its zone.
+    fn whole_zones(&self, mut blocked: Vec<bool>) -> Vec<bool> {
+        let mut zone = vec![false; blocked.len()];
+        for (n, &b) in blocked.iter().enumerate() {
+            zone[self.graph.zone(n)] |= b;
+        }
+        for (n, b) in blocked.iter_mut().enumerate() {
+            *b = zone[self.graph.zone(n)];
+        }
         blocked
     }
 
@@ -608,7 +621,7 @@ impl Manager {
                 }
             }
         }
-        blocked
+        self.whole_zones(blocked)
     }
 
     /// Task `t` is cut off by the lost vehicles: reported.
