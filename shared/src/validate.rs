@@ -543,7 +543,12 @@ unsafe impl Validate for TaskRequest {
     fn check(&self) -> Result<(), Invalid> {
         text("pallet", &self.pallet)?;
         text("from", &self.from)?;
-        text("to", &self.to)
+        text("to", &self.to)?;
+        capacity("route_len", usize::from(self.route_len), MAX_ROUTE)?;
+        for n in &self.route[..usize::from(self.route_len)] {
+            text("route", n)?;
+        }
+        Ok(())
     }
 }
 

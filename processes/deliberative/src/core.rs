@@ -292,6 +292,7 @@ impl Deliberative {
                 pallet: msg::text(&r.pallet).to_string(),
                 from: msg::text(&r.from).to_string(),
                 to: msg::text(&r.to).to_string(),
+                route: r.route().map(String::from).collect(),
             };
             match self.submit(task) {
                 Ok(()) => (true, "accepted".to_string()),
@@ -385,9 +386,11 @@ impl Deliberative {
             r.failed.push((usize::from(a), usize::from(b)));
         }
         let to_site = if i == 0 { &r.spec.from } else { &r.spec.to };
+        let leg = usize::from(i != 0);
         let result = self.planner.site(to_site).and_then(|site| {
+            let route = self.planner.route_leg(&r.spec, leg)?;
             self.planner
-                .travel(from, start, &site, &r.failed, step.fork_m)
+                .travel_on(from, start, &site, &r.failed, step.fork_m, route.as_deref())
         });
         match result {
             Ok(mut travel) => {
@@ -396,12 +399,20 @@ impl Deliberative {
                 r.resume_step = i;
                 self.state.replans += 1;
                 self.state.revision += 1;
-                tracing::info!(
-                    "task {} replanned (revision {}) without {} failed edge(s)",
-                    r.id,
-                    self.state.revision,
-                    r.failed.len()
-                );
+                if r.spec.route.is_empty() {
+                    tracing::info!(
+                        "task {} replanned (revision {}) without {} failed edge(s)",
+                        r.id,
+                        self.state.revision,
+                        r.failed.len()
+                    );
+                } else {
+                    tracing::info!(
+                        "task {} replanned (revision {}) on its route again (the manager's)",
+                        r.id,
+                        self.state.revision
+                    );
+                }
             }
             Err(e) => {
                 tracing::error!("task {}: no route left: {e}", r.id);
@@ -565,6 +576,7 @@ mod tests {
             pallet: "P1".into(),
             from: "pickup".into(),
             to: "drop".into(),
+            ..Default::default()
         }
     }
 
@@ -667,6 +679,7 @@ mod tests {
             pallet: "P1".into(),
             from: "drop".into(),
             to: "pickup".into(),
+            ..Default::default()
         })
         .unwrap();
         d.poll(1).unwrap();

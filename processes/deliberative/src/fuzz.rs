@@ -48,6 +48,7 @@ fn drive(u: &mut Unstructured, d: &mut Deliberative) -> Result<State> {
                 pallet: name(pallet),
                 from: name(from),
                 to: name(to),
+                ..Default::default()
             });
         }
         if u.ratio(1, 3)? {

@@ -83,6 +83,14 @@ impl Graph {
         Ok(g)
     }
 
+    /// Every edge, each once (smaller node first).
+    pub fn edges(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.adjacency
+            .iter()
+            .enumerate()
+            .flat_map(|(i, n)| n.iter().filter(move |&&j| i < j).map(move |&j| (i, j)))
+    }
+
     /// The graph node of a via point (its index in the map's list).
     pub fn node(&self, name: &str) -> Option<usize> {
         self.names.iter().position(|n| n == name)

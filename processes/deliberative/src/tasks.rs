@@ -38,6 +38,8 @@ pub enum TaskError {
     NoPath(#[from] PlanError),
     #[error("the map has no via points to plan over")]
     NoGraph,
+    #[error("the route given does not pass station `{0}`")]
+    RouteMisses(String),
     #[error(
         "station `{station}` needs the fork at {need_m:.3} m, beyond its range (limits.fork_max_m = {max_m} m)"
     )]
@@ -200,8 +202,53 @@ impl TaskPlanner {
         failed: &[(usize, usize)],
         fork_m: f64,
     ) -> Result<Step, TaskError> {
+        self.travel_on(from, start, to, failed, fork_m, None)
+    }
+
+    /// The via points of the task's route before its pick (leg 0) and
+    /// between its pick and its drop (leg 1), stations left out; None
+    /// when the task gives no route.
+    pub fn route_leg(&self, task: &TaskSpec, leg: usize) -> Result<Option<Vec<usize>>, TaskError> {
+        if task.route.is_empty() {
+            return Ok(None);
+        }
+        let pick = task
+            .route
+            .iter()
+            .position(|n| n == &task.from)
+            .ok_or_else(|| TaskError::RouteMisses(task.from.clone()))?;
+        let drop = task.route[pick + 1..]
+            .iter()
+            .position(|n| n == &task.to)
+            .map(|d| pick + 1 + d)
+            .ok_or_else(|| TaskError::RouteMisses(task.to.clone()))?;
+        let names = if leg == 0 {
+            &task.route[..pick]
+        } else {
+            &task.route[pick + 1..drop]
+        };
+        Ok(Some(
+            names.iter().filter_map(|n| self.graph.node(n)).collect(),
+        ))
+    }
+
+    /// [`Self::travel`], kept to `route` when one is given (the via points
+    /// of a fleet manager's route, in order): the way may use only the
+    /// edges between its consecutive via points and the edges where the
+    /// start and the goal join the graph. Failed edges are not left out
+    /// then: the manager holds the way for this truck along its route only,
+    /// so a blocked way is tried again, not driven round.
+    pub fn travel_on(
+        &self,
+        from: Pose2,
+        start: Option<usize>,
+        to: &Site,
+        failed: &[(usize, usize)],
+        fork_m: f64,
+        route: Option<&[usize]>,
+    ) -> Result<Step, TaskError> {
         let g = &self.graph;
-        let start = match start {
+        let start_join = match start {
             Some(n) => {
                 let (x, y) = g
                     .xy(n)
@@ -210,6 +257,22 @@ impl TaskPlanner {
             }
             None => g.join(from.x, from.y).ok_or(TaskError::NoGraph)?,
         };
+        let off_route: Vec<(usize, usize)>;
+        let failed = match route {
+            Some(via) => {
+                let on = |a: usize, b: usize| {
+                    via.windows(2)
+                        .any(|w| (w[0] == a && w[1] == b) || (w[0] == b && w[1] == a))
+                        || [(start_join.a, start_join.b), (to.entry.a, to.entry.b)]
+                            .iter()
+                            .any(|&(p, q)| (p, q) == (a, b) || (q, p) == (a, b))
+                };
+                off_route = g.edges().filter(|&(a, b)| !on(a, b)).collect();
+                off_route.as_slice()
+            }
+            None => failed,
+        };
+        let start = start_join;
         let goal = to.entry;
         let name = |n: usize| g.name(n).unwrap_or("?").to_string();
         let failed_names: Vec<(String, String)> =
@@ -397,8 +460,9 @@ impl TaskPlanner {
             false,
         );
         engage.tag_id = tag_id;
+        let (leg0, leg1) = (self.route_leg(task, 0)?, self.route_leg(task, 1)?);
         Ok(vec![
-            self.travel(from, None, &pick, &[], engage_h)?,
+            self.travel_on(from, None, &pick, &[], engage_h, leg0.as_deref())?,
             engage,
             self.fork(StepKind::Lift, pick.engaged, lifted_h, true),
             self.dock(
@@ -408,11 +472,18 @@ impl TaskPlanner {
                 lifted_h,
                 true,
             ),
-            self.travel(pick.approach, None, &drop, &[], p.carry_height_m)
-                .map(|mut s| {
-                    s.loaded_after = true;
-                    s
-                })?,
+            self.travel_on(
+                pick.approach,
+                None,
+                &drop,
+                &[],
+                p.carry_height_m,
+                leg1.as_deref(),
+            )
+            .map(|mut s| {
+                s.loaded_after = true;
+                s
+            })?,
             self.fork(StepKind::Lift, drop.approach, place_h, true),
             self.dock(StepKind::Place, drop.approach, drop.engaged, place_h, true),
             self.fork(StepKind::Lower, drop.engaged, set_down_h, false),
@@ -459,6 +530,7 @@ mod tests {
             pallet: p.into(),
             from: a.into(),
             to: b.into(),
+            ..Default::default()
         }
     }
 
@@ -678,6 +750,57 @@ pallets = [{ name = "P1", station = "side", tag_id = 4 }]
             (second[0].length_m - 11.1).abs() < 0.01,
             "{}",
             second[0].length_m
+        );
+    }
+
+    /// A fleet manager's route is followed, not the shortest way: on the
+    /// fleet map the manager sent fm03 from east to a2 round by the north
+    /// aisle while m_b was another truck's, and the truck's own A* took
+    /// the middle aisle through m_b into that truck.
+    #[test]
+    fn a_route_given_is_followed_instead_of_the_shortest_way() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let map = Map::load(&root.join("config/maps/fleet.toml")).unwrap();
+        let cfg = VehicleConfig::load(&root.join("config/vehicle.toml")).unwrap();
+        let tp = TaskPlanner::new(map, &cfg).unwrap();
+        let inv = Inventory::from_map(&tp.map);
+        let park3 = Pose2::new(29.5, 2.0, std::f64::consts::FRAC_PI_2);
+        let nodes = |s: &Step| -> Vec<String> {
+            s.via
+                .iter()
+                .filter_map(|v| v.node.and_then(|n| tp.graph.name(n)).map(String::from))
+                .collect()
+        };
+        let own = tp.plan(&task("P2", "east", "a2"), park3, &inv).unwrap();
+        assert_eq!(nodes(&own[4]), ["m_e", "m_b", "m_c", "m_a"]);
+        let route = "park3 s_b s_e m_e east m_e n_e n_b n_c m_c m_a a2";
+        let mut t = task("P2", "east", "a2");
+        t.route = route.split(' ').map(String::from).collect();
+        let kept = tp.plan(&t, park3, &inv).unwrap();
+        assert_eq!(nodes(&kept[0]), ["s_b", "s_e", "m_e"]);
+        assert_eq!(nodes(&kept[4]), ["m_e", "n_e", "n_b", "n_c", "m_c", "m_a"]);
+        // A failed edge on the route is not driven round: the way is the
+        // manager's, tried again.
+        let a2 = tp.site("a2").unwrap();
+        let leg = tp.route_leg(&t, 1).unwrap();
+        let (n_b, n_c) = (tp.graph.node("n_b").unwrap(), tp.graph.node("n_c").unwrap());
+        let again = tp
+            .travel_on(
+                tp.site("east").unwrap().approach,
+                None,
+                &a2,
+                &[(n_b, n_c)],
+                0.2,
+                leg.as_deref(),
+            )
+            .unwrap();
+        assert_eq!(nodes(&again), nodes(&kept[4]));
+        // A route that does not pass the pick is refused, with the reason.
+        t.route = vec!["park3".into(), "s_b".into(), "a2".into()];
+        let e = tp.plan(&t, park3, &inv).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "the route given does not pass station `east`"
         );
     }
 }

@@ -63,6 +63,10 @@ pub struct Work {
     pub pallet: String,
     pub from: String,
     pub to: String,
+    /// The order's nodes, the way the truck follows (the manager's route:
+    /// traffic control holds only along it).
+    #[serde(default)]
+    pub route: Vec<String>,
     /// The deliberative layer's task id once it runs it, and its count of
     /// tasks done then (one more: this one is done).
     pub task_id: Option<u32>,
@@ -104,7 +108,22 @@ impl Follower {
     pub fn on_order(&mut self, order: &v::Order, seq: u64) -> (Verdict, Option<TaskRequest>) {
         let new = order.order_id != self.link.order_id();
         let mv = if new {
-            match pallet_move(order) {
+            match pallet_move(order).and_then(|mv| {
+                if let Some(n) = order.nodes.iter().find(|n| n.node_id.len() > 24) {
+                    Err(format!(
+                        "node `{}`: this vehicle's layers take names of 24 bytes at most",
+                        n.node_id
+                    ))
+                } else if order.nodes.len() > msg::MAX_ROUTE {
+                    Err(format!(
+                        "{} nodes: this vehicle's layers follow a route of {} at most",
+                        order.nodes.len(),
+                        msg::MAX_ROUTE
+                    ))
+                } else {
+                    Ok(mv)
+                }
+            }) {
                 Ok(mv) => Some(mv),
                 Err(why) => {
                     return (
@@ -126,6 +145,7 @@ impl Follower {
                     pallet,
                     from,
                     to,
+                    route: order.nodes.iter().map(|n| n.node_id.clone()).collect(),
                     task_id: None,
                     done_before: 0,
                     answered: false,
@@ -330,6 +350,8 @@ impl Work {
             pallet: msg::name(&self.pallet),
             from: msg::name(&self.from),
             to: msg::name(&self.to),
+            route_len: self.route.len().min(msg::MAX_ROUTE) as u8,
+            route: std::array::from_fn(|i| self.route.get(i).map_or([0; 24], |n| msg::name(n))),
         }
     }
 }
@@ -460,6 +482,11 @@ mod tests {
             ),
             (42, "P1", "pickup", "drop")
         );
+        // The whole route of the order, horizon included, to keep to.
+        let route: Vec<&str> = r.route().collect();
+        let sent: Vec<&str> = first.nodes.iter().map(|n| n.node_id.as_str()).collect();
+        assert_eq!(route, sent);
+        assert!(route.len() >= 3 && route.contains(&"pickup"), "{route:?}");
         assert!(f.pending_request().is_some(), "sent again until answered");
         let mut m = Mesh {
             plan: Some(plan(42, PlanStatus::Active, 0)),

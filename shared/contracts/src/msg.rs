@@ -627,6 +627,24 @@ pub struct TaskRequest {
     pub pallet: Name,
     pub from: Name,
     pub to: Name,
+    /// The way to follow, when a fleet manager gives it (VDA 5050's order:
+    /// its nodes, via points and stations by name, from where the truck
+    /// stands through `from` to `to`): the first `route_len` names. None
+    /// (0): the deliberative layer's own A* finds the way.
+    pub route_len: u8,
+    pub route: [Name; MAX_ROUTE],
+}
+
+/// The most nodes of a route in a [`TaskRequest`].
+pub const MAX_ROUTE: usize = 32;
+
+impl TaskRequest {
+    /// The route's names.
+    pub fn route(&self) -> impl Iterator<Item = &str> {
+        self.route[..usize::from(self.route_len).min(MAX_ROUTE)]
+            .iter()
+            .map(|n| text(n))
+    }
 }
 
 pub const MAX_STEPS: usize = 12;

@@ -22,12 +22,18 @@ pub struct Mission {
 }
 
 /// "Move pallet `pallet` from station `from` to station `to`."
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct TaskSpec {
     pub pallet: String,
     pub from: String,
     pub to: String,
+    /// The way to follow, node by node (via points and the two stations by
+    /// name, from where the truck stands), when a fleet manager gives it;
+    /// empty: the deliberative layer's A* finds the way.
+    /// (Always written: the checkpoints' postcard skips no field.)
+    #[serde(default)]
+    pub route: Vec<String>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
