@@ -7,10 +7,10 @@
 
 use camera::CameraModel;
 use camera::detect::TagDetector;
-use camera::render::{RenderOptions, Renderer};
-use camera::testkit::{Uniform, View};
 use camera::{CameraConfig, Measurer};
 use hdrhistogram::Histogram;
+use render::testkit::{Uniform, View};
+use render::{RenderOptions, Renderer};
 use std::time::Instant;
 
 fn line(name: &str, h: &Histogram<u64>) {

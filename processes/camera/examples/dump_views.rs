@@ -5,7 +5,7 @@
 use camera::CameraConfig;
 use camera::CameraModel;
 use camera::detect::TagDetector;
-use camera::testkit::{Uniform, View, dump_pgm};
+use render::testkit::{Uniform, View, dump_pgm};
 use std::io::Write;
 
 fn main() {

@@ -1,8 +1,8 @@
 //! Render one test view and measure it:
 //! `view RANGE_M BEARING_DEG REL_HEADING_DEG [FORK_M] [SEED] [NOISE_DN]`
 //! (writes /tmp/view.pgm).
-use camera::testkit::{View, errors};
 use camera::{CameraConfig, Measurer};
+use render::testkit::{View, errors};
 use std::io::Write;
 
 fn main() {

@@ -2,8 +2,8 @@
 //! frame, estimates its pose and publishes the pallet configuration (x_g, y_g,
 //! theta_g, z_g) in the world frame on resource/pallet; reads sim/frame (or a
 //! V4L2 webcam, feature `v4l2`), resource/pose and deliberative/plan (the tag
-//! of the pallet to engage). Also the pinhole renderer
-//! the simulator publishes sim/frame with.
+//! of the pallet to engage). The renderer that draws sim/frame is the
+//! simulator's (processes/sim/render); this crate's tests render with it.
 
 // Pixel and cell grids read clearer with their indices.
 #![allow(clippy::needless_range_loop)]
@@ -16,15 +16,12 @@ pub mod geometry;
 pub mod history;
 pub mod pose;
 pub mod process;
-pub mod render;
 pub mod source;
 pub mod tag36h11;
-pub mod testkit;
 pub mod wanted;
 
 pub use config::{CameraConfig, CameraMount};
 pub use estimate::{Estimate, Measured, Measurer, Rejection, Tracker};
 pub use geometry::{CameraModel, PalletPose};
 pub use process::{run, run_with};
-pub use render::{RenderOptions, Renderer, Scene, SimPallet, render_frame};
 pub use source::{FrameSource, FrameView, SimFrames};

@@ -5,8 +5,8 @@
 //! frame here shows the tag in full.
 
 use camera::CameraModel;
-use camera::testkit::{Uniform, View, errors};
 use camera::{CameraConfig, Measurer};
+use render::testkit::{Uniform, View, errors};
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));

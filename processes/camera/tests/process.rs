@@ -6,8 +6,8 @@
 //! valid: no frame, still published at the rate).
 
 use camera::CameraModel;
-use camera::render::{RenderOptions, Renderer, Scene, SimPallet, render_frame};
 use camera::{CameraConfig, PalletPose};
+use render::{RenderOptions, Renderer, Scene, SimPallet, render_frame};
 use shared::clock::now_ns;
 use shared::geometry::{Pose2, wrap};
 use shared::ipc::{Domain, Mesh, clean_domain};

@@ -2,9 +2,9 @@
 //! very noisy image give valid = false; the estimate is never a guess.
 
 use camera::CameraModel;
-use camera::render::Block;
-use camera::testkit::{View, errors};
 use camera::{CameraConfig, Estimate, Measurer, Rejection};
+use render::Block;
+use render::testkit::{View, errors};
 
 fn run(cam: &CameraConfig, v: &View, extra: &[Block]) -> Estimate {
     let mut m = Measurer::new(cam).unwrap();

@@ -4,8 +4,8 @@
 //! their own tags, the one the task names is measured.
 
 use camera::CameraModel;
-use camera::render::{RenderOptions, Renderer, Scene, SimPallet};
 use camera::{CameraConfig, Measurer, PalletPose, Tracker};
+use render::{RenderOptions, Renderer, Scene, SimPallet};
 use shared::config::Source;
 use shared::geometry::{Pose2, wrap};
 use shared::map::Map;

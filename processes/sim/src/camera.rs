@@ -9,7 +9,8 @@
 
 use crate::{Sim, pose_of};
 use anyhow::{Context, Result};
-use camera::{CameraConfig, CameraModel, RenderOptions, Renderer, Scene, SimPallet};
+use camera::{CameraConfig, CameraModel};
+use render::{RenderOptions, Renderer, Scene, SimPallet};
 use shared::clock::now_ns;
 use shared::ipc::{Domain, Mesh};
 use shared::msg::Frame;
@@ -80,7 +81,7 @@ pub fn spawn(sim: &Arc<Sim>, domain: &Domain) -> Result<Option<JoinHandle<()>>> 
                     let stamp = now_ns();
                     seq += 1;
                     frames.publish_in_place(|f: &mut Frame| {
-                        camera::render_frame(&mut renderer, &pose, fork, stamp, seq, f)
+                        render::render_frame(&mut renderer, &pose, fork, stamp, seq, f)
                     })?;
                     next += period;
                     let now = Instant::now();

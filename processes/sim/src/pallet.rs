@@ -20,7 +20,7 @@
 //! engagement.
 
 use camera::PalletPose;
-use camera::render::PalletShape;
+use render::PalletShape;
 use shared::config::Geometry;
 use shared::geometry::{Pose2, wrap};
 use shared::map::Map;

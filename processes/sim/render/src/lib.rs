@@ -1,6 +1,7 @@
-//! What the webcam sees, for the simulator: a pinhole camera ray-casting a world
-//! of flat grey surfaces (floor, walls, boxes) and tag36h11 plates on pallet
-//! faces, box-filtered over each pixel, plus Gaussian sensor noise.
+//! Simulator side: what the webcam sees, for sim/frame. A pinhole camera
+//! ray-casting a world of flat grey surfaces (floor, walls, boxes) and
+//! tag36h11 plates on pallet faces, box-filtered over each pixel, plus
+//! Gaussian sensor noise.
 //!
 //! Sub-pixel corner accuracy needs a true pixel box filter, not just smoothing:
 //! a regular supersampling grid quantises the coverage of an edge that runs
@@ -13,11 +14,21 @@
 //! crosses (the plate's rim, pallets, walls) get 4 x 4 jittered samples; flat
 //! pixels keep their single sample. Objects are only tested where their
 //! projected bounding box lies.
+//!
+//! A crate of its own, not a module of the simulator: the camera's tests,
+//! benchmark and examples render views with it too (`testkit`), and they
+//! should not compile the simulator's ptys and device emulators for that.
+//! The camera process itself does not carry it.
 
-use crate::config::CameraConfig;
-use crate::geometry::CameraModel;
-use crate::geometry::{Intrinsics, PalletPose, TagPlacement, body_in_world, camera_in_body};
-use crate::tag36h11::{self, Bitmap, TOTAL_CELLS};
+// Pixel and cell grids read clearer with their indices.
+#![allow(clippy::needless_range_loop)]
+
+pub mod testkit;
+
+use camera::CameraConfig;
+use camera::geometry::CameraModel;
+use camera::geometry::{Intrinsics, PalletPose, TagPlacement, body_in_world, camera_in_body};
+use camera::tag36h11::{self, Bitmap, TOTAL_CELLS};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use shared::geometry::Pose2;
 use shared::map::Map;
@@ -953,7 +964,7 @@ mod tests {
 
     fn level_camera() -> CameraConfig {
         CameraConfig {
-            mount: crate::config::CameraMount {
+            mount: camera::CameraMount {
                 x_m: 0.0,
                 z_m: 0.5,
                 ..Default::default()
@@ -992,7 +1003,7 @@ mod tests {
         };
         let mut s = Scene::new();
         s.add_tag(
-            &PalletPose::new(2.0 + crate::geometry::PLATE_GAP_M, 0.0, 0.0, 0.0),
+            &PalletPose::new(2.0 + camera::geometry::PLATE_GAP_M, 0.0, 0.0, 0.0),
             3,
             &tag,
         );

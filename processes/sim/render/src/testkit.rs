@@ -2,10 +2,10 @@
 //! the world and a pallet at a given range, bearing and relative heading from
 //! its camera, rendered with the simulator's renderer.
 
-use crate::geometry::CameraModel;
-use crate::geometry::{PLATE_GAP_M, body_in_world, camera_in_body};
-use crate::render::{Block, RenderOptions, Renderer, Scene, SimPallet};
-use crate::{CameraConfig, Estimate, Measurer, PalletPose, Tracker};
+use crate::{Block, RenderOptions, Renderer, Scene, SimPallet};
+use camera::geometry::CameraModel;
+use camera::geometry::{PLATE_GAP_M, body_in_world, camera_in_body};
+use camera::{CameraConfig, Estimate, Measurer, PalletPose, Tracker};
 use shared::geometry::{Pose2, wrap};
 
 #[derive(Debug, Clone, Copy)]
