@@ -2,8 +2,9 @@
 //! (message types and their topics, from the contracts crate, re-exported as
 //! [`msg`] and [`topics`]), configuration, the monotonic clock, the ports,
 //! geometry and the vehicle model. The device protocol codecs and the serial
-//! line (feature `devices`), latency statistics (`stats`) and the log files
-//! (`logging`) are compiled only by the crates that turn them on.
+//! line (feature `devices`), latency statistics (`stats`), the log files
+//! (`logging`) and the SVG pictures (`plot`) are compiled only by the crates
+//! that turn them on.
 
 pub use contracts::{msg, topics};
 
@@ -20,6 +21,8 @@ pub mod lock;
 pub mod logging;
 pub mod map;
 pub mod model;
+#[cfg(feature = "plot")]
+pub mod plot;
 #[cfg(feature = "devices")]
 pub mod protocol;
 pub mod rt;
