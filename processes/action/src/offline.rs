@@ -23,6 +23,7 @@ use shared::config::VehicleConfig;
 use shared::geometry::wrap;
 use shared::model::{ModelParams, PlantState, Setpoints, Vehicle};
 use shared::msg::{MotorCommand, Pose, ProtectiveStop, VehicleState};
+use shared::plot::{Bounds, Mark, Panel, Plot, Scale};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -698,72 +699,30 @@ impl std::fmt::Display for Summary {
     }
 }
 
-/// A picture of a run: the plan view (obstacles with their inflated disks,
-/// path, trajectory coloured by driving direction, vehicle outlines every few
-/// seconds, start and goal) over a strip chart of speed, steering and V.
-/// processes/forkmesh/src/mission/svg.rs draws another scene (a mission on
-/// a warehouse map, coloured by the sequencer's state); the two share the
-/// y-flipped frame, the driven polyline and the legend's shape only.
+/// A picture of a run, drawn with `shared::plot`: the plan view (obstacles
+/// with their inflated disks, path, trajectory coloured by driving
+/// direction, vehicle outlines every few seconds, start and goal) over a
+/// strip chart of speed, steering and V.
 pub fn svg(cfg: &VehicleConfig, setup: &Setup, run: &Run) -> String {
     let g = &cfg.geometry;
     let r = g.radius_m;
-    // World bounds.
-    let mut xs = vec![setup.from.x, setup.to.x];
-    let mut ys = vec![setup.from.y, setup.to.y];
-    for s in &run.trajectory {
-        xs.push(s.x_m);
-        ys.push(s.y_m);
-    }
-    for v in &setup.via {
-        xs.push(v.0);
-        ys.push(v.1);
-    }
+    let mut bounds = Bounds::new();
+    bounds.add(setup.from.x, setup.from.y);
+    bounds.add(setup.to.x, setup.to.y);
+    bounds.add_all(run.trajectory.iter().map(|s| [s.x_m, s.y_m]));
+    bounds.add_all(setup.via.iter().map(|v| [v.0, v.1]));
     for o in &setup.obstacles {
-        xs.extend([o.x_m - o.r_m - r, o.x_m + o.r_m + r]);
-        ys.extend([o.y_m - o.r_m - r, o.y_m + o.r_m + r]);
+        bounds.add_disk(o.x_m, o.y_m, o.r_m + r);
     }
     let pad = g.rear_m.max(g.fork_length_m) + 0.5;
-    let fmin = |v: &[f64]| {
-        v.iter()
-            .copied()
-            .filter(|x| x.is_finite())
-            .fold(f64::INFINITY, f64::min)
-    };
-    let fmax = |v: &[f64]| {
-        v.iter()
-            .copied()
-            .filter(|x| x.is_finite())
-            .fold(f64::NEG_INFINITY, f64::max)
-    };
-    let (x0, x1) = (fmin(&xs) - pad, fmax(&xs) + pad);
-    let (y0, y1) = (fmin(&ys) - pad, fmax(&ys) + pad);
-    let map_w = 960.0;
-    let scale = (map_w / (x1 - x0)).min(640.0 / (y1 - y0)).max(1.0);
-    let map_h = (y1 - y0) * scale;
-    let top = 70.0;
-    let left = 20.0;
-    let chart_h = 170.0;
-    let width = map_w + 2.0 * left;
-    let height = top + map_h + 40.0 + chart_h + 30.0;
-    let px = |x: f64| left + (x - x0) * scale;
-    let py = |y: f64| top + (y1 - y) * scale;
-
-    let mut o = String::new();
-    let _ = writeln!(
-        o,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0}" height="{height:.0}" viewBox="0 0 {width:.0} {height:.0}" font-family="Helvetica, Arial, sans-serif">"#
-    );
-    let _ = writeln!(o, r##"<rect width="100%" height="100%" fill="#fbfbf8"/>"##);
-    // Title.
     let s = &run.summary;
     let status = if s.reached {
         "reached"
     } else {
         s.stop_reason.as_str()
     };
-    let _ = writeln!(
-        o,
-        r##"<text x="{left}" y="26" font-size="18" font-weight="bold" fill="#222">forkmesh simulate: {:?} ({:?}) — {status} in {:.1} s</text>"##,
+    let title = format!(
+        "forkmesh simulate: {:?} ({:?}) — {status} in {:.1} s",
         s.law, s.direction, s.time_s
     );
     let mut sub = format!(
@@ -783,359 +742,200 @@ pub fn svg(cfg: &VehicleConfig, setup: &Setup, run: &Run) -> String {
     if s.collided {
         sub.push_str(" · COLLISION");
     }
-    let _ = writeln!(
-        o,
-        r##"<text x="{left}" y="48" font-size="13" fill="#555">{sub}</text>"##
+    let mut p = Plot::new(
+        &title,
+        &sub,
+        bounds.padded(pad),
+        Scale::Fit {
+            width_px: 960.0,
+            height_px: 640.0,
+        },
     );
-    // Grid, 1 m.
-    let _ = writeln!(o, r##"<g stroke="#e4e4de" stroke-width="1">"##);
-    let mut gx = x0.ceil();
-    while gx <= x1 {
-        let _ = writeln!(
-            o,
-            r#"<line x1="{:.1}" y1="{top:.1}" x2="{:.1}" y2="{:.1}"/>"#,
-            px(gx),
-            px(gx),
-            top + map_h
+    const FORWARD: &str = "#2ca02c";
+    const BACKWARD: &str = "#ff7f0e";
+    const PLANNED: &str = "#337ab7";
+    const OUTLINE: &str = r##"fill="#5bc0de" fill-opacity="0.10" stroke="#31708f" stroke-opacity="0.55" stroke-width="1""##;
+    const START: &str = r##"fill="#999" fill-opacity="0.25" stroke="#333" stroke-width="1.5""##;
+    const GOAL: &str = r##"fill="none" stroke="#2e8b57" stroke-width="2" stroke-dasharray="6,3""##;
+    const INFLATED: &str = r##"fill="#d9534f" fill-opacity="0.07" stroke="#d9534f" stroke-dasharray="5,4" stroke-width="1""##;
+    const SEEN: &str = r##"fill="none" stroke="#f0ad4e" stroke-width="1.5""##;
+    p.legend(Mark::line(FORWARD), "trajectory of O_b, forward");
+    p.legend(Mark::line(BACKWARD), "trajectory, backward");
+    p.legend(Mark::Rect(OUTLINE.into()), "vehicle every few seconds");
+    p.legend(Mark::Rect(START.into()), "start");
+    p.legend(Mark::Rect(GOAL.into()), "goal");
+    if setup.law == LawKind::Path {
+        p.legend(
+            Mark::dashed(PLANNED, 2.0, "8,5"),
+            "planned path, via points",
         );
-        gx += 1.0;
     }
-    let mut gy = y0.ceil();
-    while gy <= y1 {
-        let _ = writeln!(
-            o,
-            r#"<line x1="{left:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}"/>"#,
-            py(gy),
-            left + map_w,
-            py(gy)
+    if !setup.obstacles.is_empty() {
+        p.legend(Mark::Disk(r##"fill="#6b6b6b""##.into()), "obstacle");
+        p.legend(
+            Mark::Disk(INFLATED.into()),
+            "O_b must stay outside (r + r_i)",
         );
-        gy += 1.0;
     }
-    let _ = writeln!(o, "</g>");
-    let _ = writeln!(
-        o,
-        r##"<text x="{:.1}" y="{:.1}" font-size="11" fill="#999">grid 1 m</text>"##,
-        left + map_w - 50.0,
-        top + map_h - 6.0
-    );
+    if !run.last_obstacles.is_empty() {
+        p.legend(Mark::Disk(SEEN.into()), "obstacles seen in the last scan");
+    }
+    p.grid(1.0);
     // Obstacles: the disk and the region O_b must stay out of (r + r_i).
     for ob in &setup.obstacles {
-        let _ = writeln!(
-            o,
-            r##"<circle cx="{:.1}" cy="{:.1}" r="{:.1}" fill="#d9534f" fill-opacity="0.07" stroke="#d9534f" stroke-dasharray="5,4" stroke-width="1"/>"##,
-            px(ob.x_m),
-            py(ob.y_m),
-            (ob.r_m + r) * scale
-        );
-        let _ = writeln!(
-            o,
-            r##"<circle cx="{:.1}" cy="{:.1}" r="{:.1}" fill="#6b6b6b" stroke="#333" stroke-width="1"/>"##,
-            px(ob.x_m),
-            py(ob.y_m),
-            ob.r_m * scale
+        p.disk([ob.x_m, ob.y_m], ob.r_m + r, INFLATED);
+        p.disk(
+            [ob.x_m, ob.y_m],
+            ob.r_m,
+            r##"fill="#6b6b6b" stroke="#333" stroke-width="1""##,
         );
     }
     for ob in &run.last_obstacles {
-        let _ = writeln!(
-            o,
-            r##"<circle cx="{:.1}" cy="{:.1}" r="{:.1}" fill="none" stroke="#f0ad4e" stroke-width="1.5"/>"##,
-            px(ob.x_m),
-            py(ob.y_m),
-            ob.r_m * scale
-        );
+        p.disk([ob.x_m, ob.y_m], ob.r_m, SEEN);
     }
     // Planned path.
     if setup.law == LawKind::Path {
-        let mut pts = format!("{:.1},{:.1}", px(setup.from.x), py(setup.from.y));
-        for v in &setup.via {
-            let _ = write!(pts, " {:.1},{:.1}", px(v.0), py(v.1));
-        }
-        let _ = write!(pts, " {:.1},{:.1}", px(setup.to.x), py(setup.to.y));
-        let _ = writeln!(
-            o,
-            r##"<polyline points="{pts}" fill="none" stroke="#337ab7" stroke-width="2" stroke-dasharray="8,5"/>"##
+        let pts = std::iter::once([setup.from.x, setup.from.y])
+            .chain(setup.via.iter().map(|v| [v.0, v.1]))
+            .chain(std::iter::once([setup.to.x, setup.to.y]));
+        p.polyline(
+            pts,
+            &format!(r#"stroke="{PLANNED}" stroke-width="2" stroke-dasharray="8,5""#),
+            "planned path",
         );
         for (i, v) in setup.via.iter().enumerate() {
-            let _ = writeln!(
-                o,
-                r##"<circle cx="{:.1}" cy="{:.1}" r="4" fill="#337ab7"/><text x="{:.1}" y="{:.1}" font-size="11" fill="#337ab7">VP{}</text>"##,
-                px(v.0),
-                py(v.1),
-                px(v.0) + 6.0,
-                py(v.1) - 6.0,
-                i + 1
-            );
+            let fill = format!(r#"fill="{PLANNED}""#);
+            p.dot([v.0, v.1], 4.0, &fill);
+            p.text([v.0, v.1], 6.0, -6.0, &format!("VP{}", i + 1), &fill);
         }
     }
-    // Vehicle outlines at intervals.
-    let outline = |o: &mut String, x: f64, y: f64, th: f64, steer: f64, style: &str| {
-        let pose = Pose2::new(x, y, th);
-        let hw = g.width_m / 2.0;
-        let body = [
-            (g.front_m, hw),
-            (g.front_m, -hw),
-            (-g.rear_m, -hw),
-            (-g.rear_m, hw),
-        ];
-        let mut pts = String::new();
-        for (bx, by) in body {
-            let (wx, wy) = pose.to_world(bx, by);
-            let _ = write!(pts, "{:.1},{:.1} ", px(wx), py(wy));
-        }
-        let _ = writeln!(o, r#"<polygon points="{pts}" {style}/>"#);
-        // Fork tines.
-        for side in [-0.3 * hw, 0.3 * hw] {
-            let (ax, ay) = pose.to_world(g.front_m, side);
-            let (bx, by) = pose.to_world(g.fork_length_m.max(g.front_m + 0.1), side);
-            let _ = writeln!(
-                o,
-                r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#555" stroke-opacity="0.6" stroke-width="3"/>"##,
-                px(ax),
-                py(ay),
-                px(bx),
-                py(by)
-            );
-        }
-        // Rear (driven, steered) wheel.
-        let l = g.wheelbase_m;
-        let (cx, cy) = pose.to_world(-l, 0.0);
-        let a = th + steer;
-        let (dx, dy) = (0.15 * a.cos(), 0.15 * a.sin());
-        let _ = writeln!(
-            o,
-            r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#111" stroke-width="4"/>"##,
-            px(cx - dx),
-            py(cy - dy),
-            px(cx + dx),
-            py(cy + dy)
-        );
-    };
+    // Vehicle outlines at intervals, start and goal.
     let traj = &run.trajectory;
-    if !traj.is_empty() {
-        let total = traj.last().map(|s| s.t_s).unwrap_or(0.0);
-        let every = (total / 10.0).max(1.0);
-        let mut next = every;
-        for s in traj {
-            if s.t_s >= next {
-                outline(
-                    &mut o,
-                    s.x_m,
-                    s.y_m,
-                    s.theta_rad,
-                    s.steer_rad,
-                    r##"fill="#5bc0de" fill-opacity="0.10" stroke="#31708f" stroke-opacity="0.55" stroke-width="1""##,
-                );
-                next += every;
-            }
-        }
-    }
-    // Start and goal.
-    outline(
-        &mut o,
-        setup.from.x,
-        setup.from.y,
-        setup.from.theta,
-        0.0,
-        r##"fill="#999" fill-opacity="0.25" stroke="#333" stroke-width="1.5""##,
-    );
-    outline(
-        &mut o,
-        setup.to.x,
-        setup.to.y,
-        setup.to.theta,
-        0.0,
-        r##"fill="none" stroke="#2e8b57" stroke-width="2" stroke-dasharray="6,3""##,
-    );
-    // Trajectory of O_b, green forward / orange backward.
-    let mut seg: Vec<(f64, f64)> = Vec::new();
-    let mut seg_fwd = true;
-    let flush = |o: &mut String, seg: &mut Vec<(f64, f64)>, fwd: bool| {
-        if seg.len() >= 2 {
-            let pts: Vec<String> = seg
-                .iter()
-                .map(|(x, y)| format!("{:.1},{:.1}", px(*x), py(*y)))
-                .collect();
-            let colour = if fwd { "#2ca02c" } else { "#ff7f0e" };
-            let _ = writeln!(
-                o,
-                r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="2.5" stroke-linejoin="round"/>"#,
-                pts.join(" ")
-            );
-        }
-        let last = seg.last().copied();
-        seg.clear();
-        if let Some(p) = last {
-            seg.push(p);
-        }
-    };
+    let total = traj.last().map(|s| s.t_s).unwrap_or(0.0);
+    let every = (total / 10.0).max(1.0);
+    let mut next = every;
     for s in traj {
-        let fwd = if s.v_mps.abs() < 1e-3 {
-            seg_fwd
-        } else {
-            s.v_mps > 0.0
-        };
-        if fwd != seg_fwd {
-            flush(&mut o, &mut seg, seg_fwd);
-            seg_fwd = fwd;
+        if s.t_s >= next {
+            p.vehicle(
+                g,
+                Pose2::new(s.x_m, s.y_m, s.theta_rad),
+                s.steer_rad,
+                OUTLINE,
+            );
+            next += every;
         }
-        seg.push((s.x_m, s.y_m));
     }
-    flush(&mut o, &mut seg, seg_fwd);
-    // Start / goal markers.
-    let _ = writeln!(
-        o,
-        r##"<circle cx="{:.1}" cy="{:.1}" r="5" fill="#333"/><circle cx="{:.1}" cy="{:.1}" r="6" fill="none" stroke="#2e8b57" stroke-width="2.5"/>"##,
-        px(setup.from.x),
-        py(setup.from.y),
-        px(setup.to.x),
-        py(setup.to.y)
+    p.vehicle(g, setup.from, 0.0, START);
+    p.vehicle(g, setup.to, 0.0, GOAL);
+    // Trajectory of O_b, green forward / orange backward (a standstill
+    // keeps the direction before it).
+    let mut forward = true;
+    let driven: Vec<([f64; 2], &str)> = traj
+        .iter()
+        .map(|s| {
+            if s.v_mps.abs() >= 1e-3 {
+                forward = s.v_mps > 0.0;
+            }
+            ([s.x_m, s.y_m], if forward { FORWARD } else { BACKWARD })
+        })
+        .collect();
+    p.coloured_path(&driven, 2.5);
+    p.dot([setup.from.x, setup.from.y], 5.0, r##"fill="#333""##);
+    p.dot(
+        [setup.to.x, setup.to.y],
+        6.0,
+        r##"fill="none" stroke="#2e8b57" stroke-width="2.5""##,
     );
-    // Legend.
-    let lx = left + 10.0;
-    let ly = top + 10.0;
-    let mut items: Vec<(&str, String)> = vec![
-        ("trajectory of O_b, forward", r##"<line x1="0" y1="0" x2="22" y2="0" stroke="#2ca02c" stroke-width="3"/>"##.into()),
-        ("trajectory, backward", r##"<line x1="0" y1="0" x2="22" y2="0" stroke="#ff7f0e" stroke-width="3"/>"##.into()),
-        ("vehicle every few seconds", r##"<rect x="0" y="-6" width="22" height="12" fill="#5bc0de" fill-opacity="0.2" stroke="#31708f"/>"##.into()),
-        ("start", r##"<rect x="0" y="-6" width="22" height="12" fill="#999" fill-opacity="0.3" stroke="#333"/>"##.into()),
-        ("goal", r##"<rect x="0" y="-6" width="22" height="12" fill="none" stroke="#2e8b57" stroke-dasharray="6,3" stroke-width="2"/>"##.into()),
-    ];
-    if setup.law == LawKind::Path {
-        items.push((
-            "planned path, via points",
-            r##"<line x1="0" y1="0" x2="22" y2="0" stroke="#337ab7" stroke-width="2" stroke-dasharray="8,5"/>"##.into(),
-        ));
-    }
-    if !setup.obstacles.is_empty() {
-        items.push((
-            "obstacle",
-            r##"<circle cx="11" cy="0" r="6" fill="#6b6b6b"/>"##.into(),
-        ));
-        items.push((
-            "O_b must stay outside (r + r_i)",
-            r##"<circle cx="11" cy="0" r="6" fill="none" stroke="#d9534f" stroke-dasharray="3,2"/>"##.into(),
-        ));
-    }
-    if !run.last_obstacles.is_empty() {
-        items.push((
-            "obstacles seen in the last scan",
-            r##"<circle cx="11" cy="0" r="6" fill="none" stroke="#f0ad4e" stroke-width="1.5"/>"##
-                .into(),
-        ));
-    }
-    let lh = 18.0 * items.len() as f64 + 10.0;
-    let _ = writeln!(
-        o,
-        r##"<rect x="{lx:.1}" y="{ly:.1}" width="250" height="{lh:.1}" fill="#ffffff" fill-opacity="0.85" stroke="#ccc"/>"##
-    );
-    for (i, (label, sym)) in items.iter().enumerate() {
-        let y = ly + 16.0 + 18.0 * i as f64;
-        let _ = writeln!(
-            o,
-            r##"<g transform="translate({:.1},{y:.1})">{sym}</g><text x="{:.1}" y="{:.1}" font-size="12" fill="#333">{label}</text>"##,
-            lx + 8.0,
-            lx + 38.0,
-            y + 4.0
-        );
-    }
-    // Strip chart: speed (actual, command), steering, V.
-    let cy0 = top + map_h + 40.0;
-    let cw = map_w;
+    p.finish_with(170.0, |o, panel| strip_chart(o, panel, cfg, traj))
+}
+
+/// Speed (actual, set-point), steering and V against time.
+fn strip_chart(o: &mut String, panel: Panel, cfg: &VehicleConfig, traj: &[Sample]) {
+    let (left, cy0, cw, chart_h) = (panel.left, panel.top, panel.width, panel.height);
     let _ = writeln!(
         o,
         r##"<rect x="{left}" y="{cy0:.1}" width="{cw:.1}" height="{chart_h}" fill="#fff" stroke="#ccc"/>"##
     );
-    if let Some(last) = traj.last() {
-        let tmax = last.t_s.max(1e-3);
-        let vmax = cfg.limits.v_max_mps;
-        let smax = cfg.limits.steer_max_rad;
-        let tx = |t: f64| left + t / tmax * cw;
-        let mid = cy0 + chart_h / 2.0;
-        let vy = |v: f64| mid - v / vmax * (chart_h / 2.0 - 8.0);
-        let sy = |d: f64| mid - d / smax * (chart_h / 2.0 - 8.0);
-        let _ = writeln!(
-            o,
-            r##"<line x1="{left}" y1="{mid:.1}" x2="{:.1}" y2="{mid:.1}" stroke="#ddd"/>"##,
-            left + cw
-        );
-        let line = |o: &mut String,
-                    f: &dyn Fn(&Sample) -> Option<(f64, f64)>,
-                    colour: &str,
-                    dash: &str| {
-            let pts: Vec<String> = traj
-                .iter()
-                .filter_map(f)
-                .filter(|(x, y)| x.is_finite() && y.is_finite())
-                .map(|(x, y)| format!("{x:.1},{y:.1}"))
-                .collect();
-            if pts.len() >= 2 {
-                let _ = writeln!(
-                    o,
-                    r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.5" stroke-dasharray="{dash}"/>"#,
-                    pts.join(" ")
-                );
-            }
-        };
-        line(
-            &mut o,
-            &|s| Some((tx(s.t_s), vy(s.cmd_v_mps))),
-            "#9467bd",
-            "4,3",
-        );
-        line(&mut o, &|s| Some((tx(s.t_s), vy(s.v_mps))), "#1f77b4", "");
-        line(
-            &mut o,
-            &|s| Some((tx(s.t_s), sy(s.steer_rad))),
-            "#8c564b",
-            "",
-        );
-        let vmax_v = traj.iter().filter_map(|s| s.v_value).fold(0.0f64, f64::max);
-        if vmax_v > 0.0 {
-            line(
-                &mut o,
-                &|s| {
-                    s.v_value.map(|v| {
-                        (
-                            tx(s.t_s),
-                            cy0 + chart_h - 6.0 - v / vmax_v * (chart_h - 12.0),
-                        )
-                    })
-                },
-                "#d62728",
-                "",
-            );
-        }
-        let labels = [
-            ("#1f77b4", format!("v (±{vmax} m/s)")),
-            ("#9467bd", "v set-point".to_string()),
-            ("#8c564b", format!("steering δ (±{smax} rad)")),
-            ("#d62728", "V of eq. (16), scaled".to_string()),
-        ];
-        for (i, (c, t)) in labels.iter().enumerate() {
-            if i == 3 && vmax_v <= 0.0 {
-                continue;
-            }
-            let x = left + 10.0 + 190.0 * i as f64;
+    let Some(last) = traj.last() else {
+        return;
+    };
+    let tmax = last.t_s.max(1e-3);
+    let vmax = cfg.limits.v_max_mps;
+    let smax = cfg.limits.steer_max_rad;
+    let tx = |t: f64| left + t / tmax * cw;
+    let mid = cy0 + chart_h / 2.0;
+    let vy = |v: f64| mid - v / vmax * (chart_h / 2.0 - 8.0);
+    let sy = |d: f64| mid - d / smax * (chart_h / 2.0 - 8.0);
+    let _ = writeln!(
+        o,
+        r##"<line x1="{left}" y1="{mid:.1}" x2="{:.1}" y2="{mid:.1}" stroke="#ddd"/>"##,
+        left + cw
+    );
+    let line = |o: &mut String,
+                f: &dyn Fn(&Sample) -> Option<(f64, f64)>,
+                colour: &str,
+                dash: &str| {
+        let pts: Vec<String> = traj
+            .iter()
+            .filter_map(f)
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .map(|(x, y)| format!("{x:.1},{y:.1}"))
+            .collect();
+        if pts.len() >= 2 {
             let _ = writeln!(
                 o,
-                r##"<line x1="{x:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{c}" stroke-width="2"/><text x="{:.1}" y="{:.1}" font-size="11" fill="#333">{t}</text>"##,
-                cy0 + 14.0,
-                x + 18.0,
-                cy0 + 14.0,
-                x + 22.0,
-                cy0 + 18.0
+                r#"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="1.5" stroke-dasharray="{dash}"/>"#,
+                pts.join(" ")
             );
         }
-        let _ = writeln!(
+    };
+    line(o, &|s| Some((tx(s.t_s), vy(s.cmd_v_mps))), "#9467bd", "4,3");
+    line(o, &|s| Some((tx(s.t_s), vy(s.v_mps))), "#1f77b4", "");
+    line(o, &|s| Some((tx(s.t_s), sy(s.steer_rad))), "#8c564b", "");
+    let vmax_v = traj.iter().filter_map(|s| s.v_value).fold(0.0f64, f64::max);
+    if vmax_v > 0.0 {
+        line(
             o,
-            r##"<text x="{:.1}" y="{:.1}" font-size="11" fill="#777" text-anchor="end">t = {tmax:.1} s</text><text x="{left}" y="{:.1}" font-size="11" fill="#777">t = 0</text>"##,
-            left + cw,
-            cy0 + chart_h + 16.0,
-            cy0 + chart_h + 16.0
+            &|s| {
+                s.v_value.map(|v| {
+                    (
+                        tx(s.t_s),
+                        cy0 + chart_h - 6.0 - v / vmax_v * (chart_h - 12.0),
+                    )
+                })
+            },
+            "#d62728",
+            "",
         );
     }
-    o.push_str("</svg>\n");
-    o
+    let labels = [
+        ("#1f77b4", format!("v (±{vmax} m/s)")),
+        ("#9467bd", "v set-point".to_string()),
+        ("#8c564b", format!("steering δ (±{smax} rad)")),
+        ("#d62728", "V of eq. (16), scaled".to_string()),
+    ];
+    for (i, (c, t)) in labels.iter().enumerate() {
+        if i == 3 && vmax_v <= 0.0 {
+            continue;
+        }
+        let x = left + 10.0 + 190.0 * i as f64;
+        let _ = writeln!(
+            o,
+            r##"<line x1="{x:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{c}" stroke-width="2"/><text x="{:.1}" y="{:.1}" font-size="11" fill="#333">{t}</text>"##,
+            cy0 + 14.0,
+            x + 18.0,
+            cy0 + 14.0,
+            x + 22.0,
+            cy0 + 18.0
+        );
+    }
+    let _ = writeln!(
+        o,
+        r##"<text x="{:.1}" y="{:.1}" font-size="11" fill="#777" text-anchor="end">t = {tmax:.1} s</text><text x="{left}" y="{:.1}" font-size="11" fill="#777">t = 0</text>"##,
+        left + cw,
+        cy0 + chart_h + 16.0,
+        cy0 + chart_h + 16.0
+    );
 }
 
 #[cfg(test)]
@@ -1273,6 +1073,31 @@ mod tests {
         assert!(first.goal_x_m > -1.0, "the goal starts near the truck");
         assert!((last.goal_x_m + 3.0).abs() < 0.05, "{}", last.goal_x_m);
         assert!(last.est_x_m.is_finite(), "the estimate is the core's");
+    }
+
+    #[test]
+    fn the_picture_of_a_run_is_well_formed_and_shows_its_direction() {
+        let cfg = crate::control::testutil::vehicle_config();
+        let s = setup(
+            LawKind::Path,
+            Pose2::new(0.0, 0.0, 0.0),
+            Pose2::new(-3.0, 0.0, 0.0),
+        );
+        let r = run(&cfg, &s).unwrap();
+        let pic = svg(&cfg, &s, &r);
+        let names = shared::plot::check_xml(&pic).unwrap_or_else(|e| panic!("{e}\n{pic}"));
+        for label in ["trajectory, backward", "planned path, via points", "t = 0"] {
+            assert!(pic.contains(label), "{label} missing");
+        }
+        // Driven backward all the way: every run of the trajectory is orange.
+        let runs: Vec<&str> = pic
+            .lines()
+            .filter(|l| l.starts_with("<polyline") && l.contains(r#"stroke-width="2.5""#))
+            .collect();
+        assert!(!runs.is_empty(), "no trajectory");
+        assert!(runs.iter().all(|l| l.contains("#ff7f0e")), "{runs:?}");
+        // Start, goal and the outlines every few seconds.
+        assert!(names.iter().filter(|n| *n == "polygon").count() >= 3);
     }
 
     #[test]
