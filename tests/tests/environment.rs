@@ -127,3 +127,55 @@ fn processes_that_talk_to_no_device_compile_no_device_codec() {
         ["forkmesh-contracts", "iceoryx2", "serde", "serde-big-array"]
     );
 }
+
+/// The features `shared` is compiled with for `package` alone.
+fn shared_features(package: &str) -> Vec<String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = std::process::Command::new(cargo)
+        .current_dir(harness::repo_root())
+        .args(["tree", "--offline", "-e", "normal", "--prefix", "none"])
+        .args(["--format", "{p} [{f}]", "-p", package])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "cargo tree -p {package}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("forkmesh-shared "))
+        .unwrap_or_else(|| panic!("{package} does not use shared: {text}"));
+    let inner = &line[line.rfind('[').unwrap() + 1..line.rfind(']').unwrap()];
+    inner
+        .split(',')
+        .filter(|f| !f.is_empty())
+        .map(str::to_string)
+        .collect()
+}
+
+/// Issue 13: the simulator's renderer is not compiled into the camera
+/// process (the camera takes it for its tests only), and the pictures'
+/// module (shared's feature `plot`) only into what draws: `forkmesh
+/// simulate` (the action crate) and the forkmesh binary.
+#[test]
+fn the_renderer_and_the_plots_are_compiled_only_where_they_are_drawn() {
+    let camera = cargo_tree("forkmesh-camera", &[]);
+    assert!(
+        !camera.iter().any(|d| d == "forkmesh-render"),
+        "the camera process compiles the renderer: {camera:?}"
+    );
+    let sim = cargo_tree("forkmesh-sim", &[]);
+    assert!(sim.iter().any(|d| d == "forkmesh-render"), "{sim:?}");
+    for package in [
+        "forkmesh-sequencer",
+        "forkmesh-deliberative",
+        "forkmesh-supervisor",
+        "forkmesh-camera",
+        "forkmesh-sim",
+    ] {
+        let f = shared_features(package);
+        assert!(!f.iter().any(|f| f == "plot"), "{package}: {f:?}");
+    }
+    for package in ["forkmesh-action", "forkmesh"] {
+        let f = shared_features(package);
+        assert!(f.iter().any(|f| f == "plot"), "{package}: {f:?}");
+    }
+}
