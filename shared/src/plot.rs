@@ -769,19 +769,11 @@ fn check_text(t: &str) -> Result<(), String> {
 mod tests {
     use super::*;
 
+    /// The repository's warehouse (its outer wall from (0, 0) to (30, 18)).
     fn map() -> Map {
-        let text = r#"
-name = "t"
-start = { name = "home", x_m = 1.0, y_m = 1.0, theta_rad = 0.0 }
-walls = [{ name = "box", points = [[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]] }]
-racks = [{ name = "r", points = [[3.0, 3.0], [6.0, 3.0], [6.0, 4.0], [3.0, 4.0]] }]
-obstacles = [{ x_m = 8.0, y_m = 5.0, r_m = 0.3 }]
-via_points = [{ name = "v1", x_m = 1.0, y_m = 1.0 }, { name = "v2", x_m = 8.0, y_m = 1.0 }]
-edges = [["v1", "v2"]]
-stations = [{ name = "drop", x_m = 9.0, y_m = 3.0, theta_rad = 0.0 }]
-"#;
-        let src = crate::config::Source::from_text(std::path::Path::new("t.toml"), text);
-        src.parse(&[]).unwrap()
+        let file =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/maps/warehouse.toml");
+        Map::load(&file).unwrap()
     }
 
     fn plot(m: &Map) -> Plot {

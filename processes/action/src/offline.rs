@@ -1055,8 +1055,8 @@ mod tests {
     /// core's tick: the direction it chose, the moving goal along the route.
     /// The route behind was seen before the run, so the reversal is not
     /// refused as unseen.
-    #[test]
-    fn a_path_behind_is_driven_backward_from_the_cores_status() {
+    /// A path 3 m straight behind the truck, run.
+    fn path_behind() -> (VehicleConfig, Setup, Run) {
         let cfg = crate::control::testutil::vehicle_config();
         let s = setup(
             LawKind::Path,
@@ -1064,6 +1064,12 @@ mod tests {
             Pose2::new(-3.0, 0.0, 0.0),
         );
         let r = run(&cfg, &s).unwrap();
+        (cfg, s, r)
+    }
+
+    #[test]
+    fn a_path_behind_is_driven_backward_from_the_cores_status() {
+        let (_, _, r) = path_behind();
         let sum = &r.summary;
         assert!(sum.reached, "{sum}");
         assert_eq!(sum.direction, Direction::Backward, "{sum}");
@@ -1077,13 +1083,7 @@ mod tests {
 
     #[test]
     fn the_picture_of_a_run_is_well_formed_and_shows_its_direction() {
-        let cfg = crate::control::testutil::vehicle_config();
-        let s = setup(
-            LawKind::Path,
-            Pose2::new(0.0, 0.0, 0.0),
-            Pose2::new(-3.0, 0.0, 0.0),
-        );
-        let r = run(&cfg, &s).unwrap();
+        let (cfg, s, r) = path_behind();
         let pic = svg(&cfg, &s, &r);
         let names = shared::plot::check_xml(&pic).unwrap_or_else(|e| panic!("{e}\n{pic}"));
         for label in ["trajectory, backward", "planned path, via points", "t = 0"] {

@@ -153,19 +153,11 @@ pub fn render(scene: &Scene) -> String {
 mod tests {
     use super::*;
 
+    /// The repository's warehouse: the picture of the paper's mission.
     fn map() -> Map {
-        let text = r#"
-name = "t"
-start = { name = "home", x_m = 1.0, y_m = 1.0, theta_rad = 0.0 }
-walls = [{ name = "box", points = [[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]] }]
-racks = [{ name = "r", points = [[3.0, 3.0], [6.0, 3.0], [6.0, 4.0], [3.0, 4.0]] }]
-obstacles = [{ x_m = 8.0, y_m = 5.0, r_m = 0.3 }]
-via_points = [{ name = "v1", x_m = 1.0, y_m = 1.0 }, { name = "v2", x_m = 8.0, y_m = 1.0 }]
-edges = [["v1", "v2"]]
-stations = [{ name = "drop", x_m = 9.0, y_m = 3.0, theta_rad = 0.0 }]
-"#;
-        let src = shared::config::Source::from_text(std::path::Path::new("t.toml"), text);
-        src.parse(&[]).unwrap()
+        let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config/maps/warehouse.toml");
+        Map::load(&file).unwrap()
     }
 
     fn picture() -> String {
@@ -186,12 +178,12 @@ stations = [{ name = "drop", x_m = 9.0, y_m = 3.0, theta_rad = 0.0 }]
             PlannedPath {
                 task_id: 1,
                 revision: 1,
-                points: vec![[1.0, 1.0], [8.0, 1.0], [9.0, 3.0]],
+                points: vec![[3.0, 3.0], [23.0, 3.0], [23.0, 11.8]],
             },
             PlannedPath {
                 task_id: 1,
                 revision: 2,
-                points: vec![[1.0, 1.0], [1.0, 5.0], [9.0, 3.0]],
+                points: vec![[3.0, 3.0], [5.0, 11.8], [23.0, 11.8]],
             },
         ];
         let driven: Vec<DrivenPoint> = [
@@ -213,8 +205,8 @@ stations = [{ name = "drop", x_m = 9.0, y_m = 3.0, theta_rad = 0.0 }]
             events: &events,
             plans: &plans,
             driven: &driven,
-            pallets_start: vec![[9.0, 3.0, 0.0]],
-            pallets_final: vec![[4.0, 4.0, -std::f64::consts::FRAC_PI_2]],
+            pallets_start: vec![[27.5, 11.8, 0.0]],
+            pallets_final: vec![[14.0, 8.2, -std::f64::consts::FRAC_PI_2]],
         })
     }
 
@@ -234,7 +226,11 @@ stations = [{ name = "drop", x_m = 9.0, y_m = 3.0, theta_rad = 0.0 }]
         ] {
             assert!(svg.contains(label), "{label} missing");
         }
-        assert_eq!(svg.matches("<polygon").count(), 3, "a rack and two pallets");
+        assert_eq!(
+            svg.matches("<polygon").count(),
+            4,
+            "two racks and two pallets"
+        );
     }
 
     #[test]
