@@ -128,6 +128,101 @@ pub struct SimArgs {
     /// Keep the run's folder instead of removing it at the end.
     #[arg(long)]
     pub keep: bool,
+    /// SIGKILL a truck's whole mesh (its supervisor and every child) this
+    /// many seconds after the tasks were given, e.g. `fm02@20`; repeatable.
+    /// The summary says when the manager saw it lost and what became of
+    /// its tasks.
+    #[arg(long, value_name = "SERIAL@S")]
+    pub kill: Vec<String>,
+    /// Write the picture of the run here too (every truck's driven path, the
+    /// pallets where they started and ended); it is always in the run's
+    /// folder as fleet.svg.
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
+}
+
+/// The picture of a fleet run: the map, each truck's driven path in a
+/// colour of its own (named in the legend), the pallets where they stood
+/// at the start and where they are at the end.
+fn picture(title: &str, map: &Map, tracks: &[shared::plot::TruckPath], end: &[[f64; 3]]) -> String {
+    use shared::plot::{Bounds, PalletStyle, Plot, Scale};
+    let mut bounds = Bounds::new();
+    bounds.add_map(map);
+    for t in tracks {
+        bounds.add_all(t.points.iter().copied());
+    }
+    let mut p = Plot::new(title, "", bounds.padded(0.5), Scale::PxPerM(20.0));
+    p.map(map);
+    p.trucks(tracks);
+    for pallet in &map.pallets {
+        if let Some(s) = map.station(&pallet.station) {
+            p.pallet([s.x_m, s.y_m, s.theta_rad], PalletStyle::Start);
+        }
+    }
+    for &pose in end {
+        p.pallet(pose, PalletStyle::End);
+    }
+    p.finish()
+}
+
+/// `--kill SERIAL@S` of a run of these trucks.
+fn parse_kill(arg: &str, serials: &[String]) -> Result<(String, f64)> {
+    let (serial, at) = arg
+        .split_once('@')
+        .with_context(|| format!("--kill {arg}: SERIAL@SECONDS, e.g. fm02@20"))?;
+    if !serials.iter().any(|s| s == serial) {
+        bail!(
+            "--kill {arg}: no truck `{serial}` in this run ({})",
+            serials.join(", ")
+        );
+    }
+    let at = crate::args::seconds(at).map_err(|e| anyhow::anyhow!("--kill {arg}: {e}"))?;
+    Ok((serial.to_string(), at))
+}
+
+/// CPU time of a process tree, s: every live process's user and system
+/// time, and what the reaped children of each had used (a restarted
+/// process's earlier runs).
+fn tree_cpu_s(pid: u32) -> f64 {
+    // SAFETY: sysconf has no memory effects.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    process_tree(pid)
+        .iter()
+        .filter_map(|p| std::fs::read_to_string(format!("/proc/{p}/stat")).ok())
+        .map(|stat| {
+            // After the command's closing parenthesis: fields 3 onwards;
+            // utime, stime, cutime, cstime are fields 14 to 17.
+            let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+            let f: Vec<f64> = rest
+                .split_whitespace()
+                .skip(11)
+                .take(4)
+                .filter_map(|v| v.parse().ok())
+                .collect();
+            f.iter().sum::<f64>() / hz
+        })
+        .sum()
+}
+
+/// A process and every process below it (from /proc's children lists).
+fn process_tree(pid: u32) -> Vec<u32> {
+    let mut all = vec![pid];
+    let mut i = 0;
+    while i < all.len() {
+        let p = all[i];
+        let tasks = std::fs::read_dir(format!("/proc/{p}/task"))
+            .into_iter()
+            .flatten();
+        for t in tasks.flatten() {
+            let kids = std::fs::read_to_string(t.path().join("children")).unwrap_or_default();
+            all.extend(
+                kids.split_whitespace()
+                    .filter_map(|k| k.parse::<u32>().ok()),
+            );
+        }
+        i += 1;
+    }
+    all
 }
 
 /// The children of a run, stopped (SIGINT, then SIGKILL) when dropped, and
@@ -160,6 +255,30 @@ impl Run {
                 .flatten()
                 .map(|s| format!("{l} exited ({s})"))
         })
+    }
+
+    /// SIGKILL the child `label` and every process below it, all at once
+    /// (none of them gets to stop cleanly); the number of processes.
+    fn kill_tree(&mut self, label: &str) -> usize {
+        let Some(i) = self.children.iter().position(|(l, _)| l == label) else {
+            return 0;
+        };
+        let (_, mut child) = self.children.remove(i);
+        let tree = process_tree(child.id());
+        for &p in &tree {
+            // SAFETY: kill on pids of our own child's tree.
+            unsafe {
+                libc::kill(p as i32, libc::SIGKILL);
+            }
+        }
+        let _ = child.wait();
+        tree.len()
+    }
+
+    /// CPU time of the child `label` and everything below it, s.
+    fn cpu_s(&self, label: &str) -> Option<f64> {
+        let (_, c) = self.children.iter().find(|(l, _)| l == label)?;
+        Some(tree_cpu_s(c.id()))
     }
 
     fn stop(&mut self) {
@@ -221,6 +340,16 @@ struct VehicleFigures {
     odometer_start: Option<f64>,
     #[serde(skip)]
     waiting_since: Option<Instant>,
+    /// `--kill`: when its mesh was SIGKILLed (s after the tasks were
+    /// given), and how long after that the manager reported it lost, s.
+    killed_at_s: Option<f64>,
+    lost_after_s: Option<f64>,
+    /// Its connection as the manager saw it last.
+    connection: String,
+    /// CPU time of its whole mesh (supervisor and children) over the run,
+    /// s, and that as a share of one core over the run's wall time.
+    cpu_s: Option<f64>,
+    cpu_cores: Option<f64>,
 }
 
 #[derive(Debug, Default, Clone, serde::Serialize)]
@@ -244,6 +373,9 @@ struct Summary {
     makespan_s: f64,
     all_done: bool,
     collisions: u32,
+    /// The world's CPU time over the run, s, and as a share of one core.
+    world_cpu_s: Option<f64>,
+    world_cpu_cores: Option<f64>,
 }
 
 fn free_port() -> Result<u16> {
@@ -271,6 +403,12 @@ pub fn sim(args: SimArgs) -> Result<()> {
         .map(Duration::from_secs_f64)
         .map_err(|e| anyhow::anyhow!("--timeout-s: {e}"))?;
     let mission = Mission::load(&args.mission)?;
+    let serials: Vec<String> = (1..=args.vehicles).map(serial).collect();
+    let mut kills = args
+        .kill
+        .iter()
+        .map(|k| parse_kill(k, &serials))
+        .collect::<Result<Vec<_>>>()?;
     let map_file = args
         .map
         .clone()
@@ -301,7 +439,6 @@ pub fn sim(args: SimArgs) -> Result<()> {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(dir.join("logs"))?;
     let prefix = format!("fs{pid}_");
-    let serials: Vec<String> = (1..=args.vehicles).map(serial).collect();
     let serial_list = serials.join(",");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
     let devices = dir.join("devices");
@@ -469,8 +606,16 @@ pub fn sim(args: SimArgs) -> Result<()> {
         ids.push(a.id);
     }
     let mut ended: BTreeMap<String, f64> = BTreeMap::new();
-    // The last truth of each truck (`latest` gives only a new one).
+    // The last truth of each truck (`latest` gives only a new one), and
+    // the way each drove (a point every 0.1 m).
     let mut seen: Vec<Option<shared::msg::SimTruth>> = vec![None; truths.len()];
+    let mut tracks: Vec<shared::plot::TruckPath> = serials
+        .iter()
+        .map(|s| shared::plot::TruckPath {
+            name: s.clone(),
+            points: Vec::new(),
+        })
+        .collect();
     let mut last = Status::default();
     let mut last_line = Instant::now();
     loop {
@@ -482,6 +627,15 @@ pub fn sim(args: SimArgs) -> Result<()> {
             eprintln!("{e}: stopping (see {})", dir.display());
             break;
         }
+        let now_s = t0.elapsed().as_secs_f64();
+        for (serial, _) in kills.iter().filter(|(_, at)| now_s >= *at) {
+            let n = run.kill_tree(serial);
+            println!("{now_s:>7.1} s  {serial}: its mesh SIGKILLed ({n} processes)");
+            if let Some(f) = figures.iter_mut().find(|f| &f.serial == serial) {
+                f.killed_at_s = Some(now_s);
+            }
+        }
+        kills.retain(|(_, at)| now_s < *at);
         for (serial, s) in client.states() {
             let Some(f) = figures.iter_mut().find(|f| f.serial == serial) else {
                 continue;
@@ -498,8 +652,21 @@ pub fn sim(args: SimArgs) -> Result<()> {
                 _ => {}
             }
         }
-        for ((f, truth), last) in figures.iter_mut().zip(&truths).zip(&mut seen) {
+        for (((f, truth), last), track) in figures
+            .iter_mut()
+            .zip(&truths)
+            .zip(&mut seen)
+            .zip(&mut tracks)
+        {
             if let Ok(Some(t)) = truth.latest() {
+                let p = [t.x_m, t.y_m];
+                if track
+                    .points
+                    .last()
+                    .is_none_or(|q| (q[0] - p[0]).hypot(q[1] - p[1]) >= 0.1)
+                {
+                    track.points.push(p);
+                }
                 let start = *f.odometer_start.get_or_insert(t.odometer_m);
                 f.distance_m = t.odometer_m - start;
                 f.collisions = t.collisions;
@@ -507,6 +674,24 @@ pub fn sim(args: SimArgs) -> Result<()> {
             }
         }
         if let Some(s) = status(&endpoint) {
+            for v in &s.vehicles {
+                let Some(f) = figures.iter_mut().find(|f| f.serial == v.serial) else {
+                    continue;
+                };
+                f.connection = v.connection.clone();
+                if let (Some(k), None, "lost") =
+                    (f.killed_at_s, f.lost_after_s, v.connection.as_str())
+                {
+                    let after = t0.elapsed().as_secs_f64() - k;
+                    f.lost_after_s = Some(after);
+                    println!(
+                        "{:>7.1} s  {}: lost, {:.2} s after the kill",
+                        t0.elapsed().as_secs_f64(),
+                        v.serial,
+                        after
+                    );
+                }
+            }
             for t in &s.tasks {
                 let end = t.status.starts_with("done")
                     || t.status.starts_with("failed")
@@ -552,6 +737,13 @@ pub fn sim(args: SimArgs) -> Result<()> {
         }
     }
     let makespan = ended.values().copied().fold(0.0, f64::max);
+    // CPU per mesh and of the world, over the whole run (from its start).
+    let wall_s = started.elapsed().as_secs_f64();
+    for f in &mut figures {
+        f.cpu_s = run.cpu_s(&f.serial);
+        f.cpu_cores = f.cpu_s.map(|c| c / wall_s);
+    }
+    let world_cpu_s = run.cpu_s("world");
     for f in &mut figures {
         if let Some(since) = f.waiting_since.take() {
             f.wait_s += since.elapsed().as_secs_f64();
@@ -562,6 +754,8 @@ pub fn sim(args: SimArgs) -> Result<()> {
     let mut summary = Summary {
         mission: mission.name.clone(),
         makespan_s: makespan,
+        world_cpu_s,
+        world_cpu_cores: world_cpu_s.map(|c| c / wall_s),
         ..Default::default()
     };
     for (id, t) in ids.iter().zip(&mission.tasks) {
@@ -592,6 +786,29 @@ pub fn sim(args: SimArgs) -> Result<()> {
     summary.collisions = figures.iter().map(|f| f.collisions).sum();
     summary.vehicles = figures;
     print_summary(&summary);
+    let end: Vec<[f64; 3]> = world
+        .map(|w| {
+            w.pallets()
+                .iter()
+                .map(|p| [p.x_m, p.y_m, p.theta_rad])
+                .collect()
+        })
+        .unwrap_or_default();
+    let svg = picture(
+        &format!(
+            "fleet sim: mission `{}`, {} trucks, makespan {:.1} s",
+            mission.name, args.vehicles, makespan
+        ),
+        &map,
+        &tracks,
+        &end,
+    );
+    for file in std::iter::once(dir.join("fleet.svg")).chain(args.svg.clone()) {
+        std::fs::write(&file, &svg).with_context(|| format!("write {}", file.display()))?;
+    }
+    if let Some(f) = &args.svg {
+        println!("the picture: {}", f.display());
+    }
     if let Some(file) = &args.summary {
         std::fs::write(file, serde_json::to_string_pretty(&summary)?)
             .with_context(|| format!("write {}", file.display()))?;
@@ -631,13 +848,22 @@ fn print_summary(s: &Summary) {
         );
     }
     println!(
-        "{:<8} {:>6} {:>11} {:>6} {:>7} {:>11}",
-        "vehicle", "tasks", "distance m", "waits", "wait s", "collisions"
+        "{:<8} {:>6} {:>11} {:>6} {:>7} {:>11} {:>6}",
+        "vehicle", "tasks", "distance m", "waits", "wait s", "collisions", "cores"
     );
     for v in &s.vehicles {
+        let killed = match (v.killed_at_s, v.lost_after_s) {
+            (Some(k), Some(l)) => format!("  killed at {k:.1} s, lost {l:.2} s after"),
+            (Some(k), None) => format!("  killed at {k:.1} s, never seen lost"),
+            _ => String::new(),
+        };
+        let cores = v.cpu_cores.map_or("-".into(), |c| format!("{c:.2}"));
         println!(
-            "{:<8} {:>6} {:>11.1} {:>6} {:>7.1} {:>11}",
+            "{:<8} {:>6} {:>11.1} {:>6} {:>7.1} {:>11} {cores:>6}{killed}",
             v.serial, v.tasks_done, v.distance_m, v.waits, v.wait_s, v.collisions
         );
+    }
+    if let (Some(c), Some(k)) = (s.world_cpu_s, s.world_cpu_cores) {
+        println!("world: {c:.1} s of CPU, {k:.2} of a core");
     }
 }
