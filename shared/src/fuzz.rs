@@ -80,8 +80,7 @@ const NASTY: [&str; 24] = [
 fn load(name: &str, text: &str) -> Result<(), ConfigError> {
     let src = Source::from_text(Path::new(name), text);
     if name.ends_with("vehicle.toml") {
-        let c: VehicleConfig = src.parse(&[])?;
-        c.validate(&src)?;
+        let c = VehicleConfig::from_source(&src, &[])?;
         vehicle_invariants(&c);
     } else if name.ends_with("mesh.toml") {
         let c: MeshConfig = src.parse(&[])?;
@@ -667,9 +666,7 @@ pub fn vehicle_config() -> VehicleConfig {
         .get_or_init(|| {
             let (name, text) = FILES[0];
             let src = Source::from_text(Path::new(name), text);
-            let c: VehicleConfig = src.parse(&[]).expect("the shipped vehicle.toml parses");
-            c.validate(&src).expect("the shipped vehicle.toml is valid");
-            c
+            VehicleConfig::from_source(&src, &[]).expect("the shipped vehicle.toml is valid")
         })
         .clone()
 }

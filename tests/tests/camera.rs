@@ -14,7 +14,7 @@ fn the_pallet_seen_on_simulated_frames_matches_the_truth() {
     let file = t.write_map(&warehouse_with_start(
         r#"start = { name = "before_pickup", x_m = 24.0, y_m = 12.1, theta_rad = 0.05 }"#,
     ));
-    t.set(&format!("sim.map=\"{}\"", file.display()))
+    t.set(&format!("site.map=\"{}\"", file.display()))
         .set("sim.render_camera=true");
     // The camera rides on the fork carriage: it needs the fork height (the bridge).
     t.start_sim()

@@ -70,7 +70,7 @@ fn a_task_given_to_the_manager_is_done_by_the_vehicle_over_zenoh_and_its_loss_is
         r#"start = { name = "aisle", x_m = 21.0, y_m = 11.8, theta_rad = 0.0 }"#,
     ));
     let wire = t.dir.join("messages");
-    t.set(&format!("sim.map=\"{}\"", map.display()))
+    t.set(&format!("site.map=\"{}\"", map.display()))
         .set("sim.render_camera=true")
         .set(&format!("fleet.serial=\"{SERIAL}\""))
         .set(&format!("fleet.connect=[\"{endpoint}\"]"))

@@ -275,7 +275,7 @@ fn reversing_is_refused_into_the_unseen_and_stops_before_what_was_seen() {
     let cfg = vehicle_config();
     let mut t = TestMesh::new("protective_reverse");
     let map = box_behind_map(&t);
-    t.set(&format!("sim.map=\"{}\"", map.display()));
+    t.set(&format!("site.map=\"{}\"", map.display()));
     reflexive(&mut t);
     let mut w = Watch::new(&t);
     let commander = Commander::with_defaults(&t.domain).unwrap();
@@ -421,7 +421,7 @@ fn vehicle(t: &mut TestMesh, camera: bool) {
     } else {
         long_mission(t)
     };
-    t.set(&format!("sim.mission=\"{}\"", mission.display()));
+    t.set(&format!("site.mission=\"{}\"", mission.display()));
     if camera {
         t.set("sim.render_camera=true");
     }

@@ -18,15 +18,15 @@ use std::time::{Duration, Instant};
 
 /// The map a mission is written for, else vehicle.toml's.
 pub fn mission_and_map(cfg: &VehicleConfig) -> Result<(Option<Mission>, Map)> {
-    let mission = if cfg.sim.mission.as_os_str().is_empty() {
+    let mission = if cfg.site.mission.as_os_str().is_empty() {
         None
     } else {
-        Some(Mission::load(&cfg.sim.mission)?)
+        Some(Mission::load(&cfg.site.mission)?)
     };
     let map_file = mission
         .as_ref()
         .and_then(|m| m.map.clone())
-        .unwrap_or_else(|| cfg.sim.map.clone());
+        .unwrap_or_else(|| cfg.site.map.clone());
     let map = Map::load(&map_file)?;
     Ok((mission, map))
 }

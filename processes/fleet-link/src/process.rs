@@ -52,10 +52,10 @@ const REQUEST_AGAIN: Duration = Duration::from_millis(500);
 
 pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
     let fc = FleetConfig::from_vehicle(cfg)?;
-    let map = Map::load(&cfg.sim.map)?;
+    let map = Map::load(&cfg.site.map)?;
     let graph = Arc::new(
         Graph::from_map_with_stations(&map)
-            .with_context(|| format!("the roadmap of {}", cfg.sim.map.display()))?,
+            .with_context(|| format!("the roadmap of {}", cfg.site.map.display()))?,
     );
     let mesh = Mesh::open("fleet-link", domain)?;
     let poses = mesh.subscriber(topics::POSE)?;

@@ -84,7 +84,7 @@ pub fn world(args: &WorldArgs) -> Result<()> {
         c.serial.nav200.path = dir.join("nav200");
         c.serial.lrf.path = dir.join("lrf");
         c.serial.plc.path = dir.join("plc");
-        c.sim.map = args.map.clone();
+        c.site.map = args.map.clone();
         // Each truck's sensors their own noise.
         c.sim.seed ^= (i as u64 + 1) * 0x9e37_79b9;
         tracing::info!(
@@ -455,7 +455,7 @@ pub fn sim(args: SimArgs) -> Result<()> {
     // sensors at the paper's periods, as a mission's default (`up
     // --sensors paper`): N trucks' renders share the machine.
     let mut common = vec![
-        format!("sim.map=\"{}\"", map_file.display()),
+        format!("site.map=\"{}\"", map_file.display()),
         "sim.render_camera=true".to_string(),
     ];
     common.extend(

@@ -47,7 +47,7 @@ pub fn run(args: UpArgs) -> Result<()> {
     // Before any port is opened: a mission never starts in the domain of a
     // running mesh (its task would go to that mesh).
     let launch = supervisor::Launch::claim(&domain)?;
-    let map_file = map_file.unwrap_or_else(|| cfg.sim.map.clone());
+    let map_file = map_file.unwrap_or_else(|| cfg.site.map.clone());
     let map = Map::load(&map_file)?;
     check_tasks(&mission, &mission_file, &map, &map_file)?;
     let sensors = SensorPeriods {
@@ -164,11 +164,11 @@ pub fn run(args: UpArgs) -> Result<()> {
     Ok(())
 }
 
-/// Make the children see the mission and its map: `sim.mission` and
-/// `sim.map` appended to `FORKMESH_SET` (later entries win), before this
+/// Make the children see the mission and its map: `site.mission` and
+/// `site.map` appended to `FORKMESH_SET` (later entries win), before this
 /// process loads its configuration and before any child is spawned. A map
 /// given on the command line also overrides the mission's own `map`, which
-/// the simulator and the deliberative layer prefer to `sim.map`.
+/// the simulator and the deliberative layer prefer to `site.map`.
 fn point_children_at(
     mission: &Path,
     map: Option<&Path>,
@@ -177,9 +177,9 @@ fn point_children_at(
 ) -> Result<()> {
     // The sensor profile first: the operator's own FORKMESH_SET wins over it.
     let profile = sensors.overrides().join("; ");
-    let mut entries = vec![format!("sim.mission={}", toml_string(mission)?)];
+    let mut entries = vec![format!("site.mission={}", toml_string(mission)?)];
     if let Some(map) = map {
-        entries.push(format!("sim.map={}", toml_string(map)?));
+        entries.push(format!("site.map={}", toml_string(map)?));
         if map_from_cli {
             entries.push(format!("mission:map={}", toml_string(map)?));
         }
@@ -702,12 +702,12 @@ for_s = 2.0
         assert!(toml_string(Path::new("a;b.toml")).is_err());
         let o = shared::config::parse_overrides(
             &format!(
-                "sim.mission={}",
+                "site.mission={}",
                 toml_string(Path::new("x y.toml")).unwrap()
             ),
             "vehicle",
         )
         .unwrap();
-        assert_eq!(o, vec![("sim.mission".into(), "\"x y.toml\"".into())]);
+        assert_eq!(o, vec![("site.mission".into(), "\"x y.toml\"".into())]);
     }
 }

@@ -21,7 +21,7 @@ pub struct UpArgs {
     /// it ends.
     #[arg(long)]
     pub mission: Option<PathBuf>,
-    /// The map (default: the mission's, else vehicle.toml's sim.map).
+    /// The map (default: the mission's, else vehicle.toml's site.map).
     #[arg(long)]
     pub map: Option<PathBuf>,
     /// Where the mission's JSON summary goes (default target/forkmesh/<mission>.json).

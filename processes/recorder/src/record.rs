@@ -64,7 +64,7 @@ pub const OWN_CHANNELS: [(&str, &str); 3] = [
 /// so that a player that seeks finds them near any moment.
 pub const STATIC_EVERY: Duration = Duration::from_secs(10);
 
-/// The static scene of this vehicle: its map (vehicle.toml's `sim.map`, the
+/// The static scene of this vehicle: its map (vehicle.toml's `site.map`, the
 /// one the mission runner points the mesh at) and its outline. What does not
 /// load is left out with a warning: the recording goes on without it.
 fn static_scene() -> Vec<crate::foxglove::Native> {
@@ -76,7 +76,7 @@ fn static_scene() -> Vec<crate::foxglove::Native> {
         }
     };
     let mut out = vec![crate::foxglove::vehicle_scene(&cfg.geometry, 0)];
-    match shared::map::Map::load(&cfg.sim.map) {
+    match shared::map::Map::load(&cfg.site.map) {
         Ok(map) => out.push(crate::foxglove::map_scene(&map, 0)),
         Err(e) => tracing::warn!("recorder: no map in the recording: {e}"),
     }

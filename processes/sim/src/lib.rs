@@ -397,17 +397,17 @@ pub fn pose_of(s: &PlantState) -> Pose2 {
 
 /// Run the simulator until SIGINT / SIGTERM.
 pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
-    let mission = if cfg.sim.mission.as_os_str().is_empty() {
+    let mission = if cfg.site.mission.as_os_str().is_empty() {
         None
     } else {
-        Some(Mission::load(&cfg.sim.mission).context("the mission (vehicle.toml sim.mission)")?)
+        Some(Mission::load(&cfg.site.mission).context("the mission (vehicle.toml site.mission)")?)
     };
     // The map the mission is written for, else vehicle.toml's: the same rule
     // as the deliberative layer's (deliberative::process::mission_and_map).
     let map_file = mission
         .as_ref()
         .and_then(|m| m.map.clone())
-        .unwrap_or_else(|| cfg.sim.map.clone());
+        .unwrap_or_else(|| cfg.site.map.clone());
     let map = Map::load(&map_file)?;
     tracing::info!("map `{}` from {}", map.name, map_file.display());
     let events = match mission {
@@ -415,7 +415,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
             tracing::info!(
                 "mission `{}` from {}: {} event(s)",
                 m.name,
-                cfg.sim.mission.display(),
+                cfg.site.mission.display(),
                 m.events.len()
             );
             m.events

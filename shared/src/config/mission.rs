@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 #[serde(deny_unknown_fields)]
 pub struct Mission {
     pub name: String,
-    /// The map the mission is written for (else vehicle.toml's sim.map).
+    /// The map the mission is written for (else vehicle.toml's site.map).
     #[serde(default)]
     pub map: Option<PathBuf>,
     #[serde(default, rename = "task")]

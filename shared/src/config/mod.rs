@@ -8,12 +8,14 @@ mod control;
 mod mesh;
 mod mission;
 mod safety;
+mod site;
 mod vehicle;
 
 pub use control::ControlConfig;
 pub use mesh::*;
 pub use mission::*;
 pub use safety::SafetyConfig;
+pub use site::SiteConfig;
 pub use vehicle::*;
 
 use serde::de::DeserializeOwned;
@@ -125,6 +127,41 @@ impl Source {
                 message: format!("(with {SET_ENV} applied) {}", flatten(&e.to_string())),
             })
         }
+    }
+
+    /// Refuse a key that moved (`moved`: old and new dotted keys), set by
+    /// `overrides` or written in the file, naming the key it moved to:
+    /// `deny_unknown_fields` alone would name only the old one, and a
+    /// loader that tolerated it would run on a value nobody reads.
+    pub fn refuse_moved(
+        &self,
+        overrides: &[(String, String)],
+        moved: &[(&str, &str)],
+    ) -> Result<(), ConfigError> {
+        for (key, value) in overrides {
+            if let Some((old, new)) = moved.iter().find(|(old, _)| old == key) {
+                return Err(ConfigError::Override {
+                    entry: format!("{key}={value}"),
+                    reason: format!("{old} moved to {new} (set {new}={value})"),
+                });
+            }
+        }
+        // A file that does not parse is `parse`'s error, with its line.
+        let Ok(table) = self.text.parse::<toml::Table>() else {
+            return Ok(());
+        };
+        for (old, new) in moved {
+            if table_get(&table, old).is_some() {
+                let (section, leaf) = new.rsplit_once('.').unwrap_or(("", new));
+                return Err(ConfigError::Invalid {
+                    file: self.file.clone(),
+                    line: self.line_of(old),
+                    key: old.to_string(),
+                    reason: format!("{old} moved to {new} (write `{leaf}` under [{section}])"),
+                });
+            }
+        }
+        Ok(())
     }
 
     fn parse_error(&self, e: toml::de::Error) -> ConfigError {

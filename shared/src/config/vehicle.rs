@@ -21,6 +21,9 @@ pub struct VehicleConfig {
     pub safety: super::SafetyConfig,
     pub serial: SerialPorts,
     pub sensors: Sensors,
+    /// The site: its map and the mission run at start (read by the layers,
+    /// and by the simulator, which emulates that site).
+    pub site: super::SiteConfig,
     pub sim: SimConfig,
     /// How this vehicle picks and places; the sequencer's timeouts.
     #[serde(default)]
@@ -178,10 +181,10 @@ pub struct Sensors {
 }
 
 /// What the simulator emulates beyond the model: sensor noise and rates.
+/// (Its world is the site's map, `site.map`.)
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimConfig {
-    pub map: PathBuf,
     pub devices_dir: PathBuf,
     pub physics_hz: f64,
     pub truth_hz: f64,
@@ -198,10 +201,6 @@ pub struct SimConfig {
     /// Scheduled device faults, to test that drivers survive them.
     #[serde(default)]
     pub faults: Vec<Fault>,
-    /// The mission being run (config/missions/*.toml; empty: none): the
-    /// simulator plays its events, the deliberative layer takes its tasks.
-    #[serde(default)]
-    pub mission: PathBuf,
 }
 
 /// A device misbehaving for a while, as real ones do.
@@ -266,9 +265,15 @@ impl VehicleConfig {
     }
 
     pub fn load(file: &Path) -> Result<Self, ConfigError> {
-        let src = Source::read(file)?;
-        let cfg: Self = src.parse(&overrides_for("vehicle")?)?;
-        cfg.validate(&src)?;
+        Self::from_source(&Source::read(file)?, &overrides_for("vehicle")?)
+    }
+
+    /// `src` with `overrides` applied, parsed and validated; a key that
+    /// moved (`sim.map`, now `site.map`) is refused with its new name.
+    pub fn from_source(src: &Source, overrides: &[(String, String)]) -> Result<Self, ConfigError> {
+        src.refuse_moved(overrides, &super::site::MOVED)?;
+        let cfg: Self = src.parse(overrides)?;
+        cfg.validate(src)?;
         Ok(cfg)
     }
 
@@ -489,6 +494,7 @@ impl VehicleConfig {
         {
             return Err(src.invalid("id", "must be 1-32 ASCII letters, digits or _"));
         }
+        self.site.validate(src)?;
         self.control.validate(src)?;
         self.safety.validate(src, self.limits.accel_max_mps2)?;
         self.mission.validate(src)?;
@@ -574,9 +580,7 @@ mod tests {
             })
             .collect();
         let src = Source::from_text(Path::new(FILE), &edited.join("\n"));
-        let cfg: VehicleConfig = src.parse(&[])?;
-        cfg.validate(&src)?;
-        Ok(cfg)
+        VehicleConfig::from_source(&src, &[])
     }
 
     fn err(key: &str, value: &str) -> String {
@@ -634,7 +638,7 @@ mod tests {
         );
         let e = err("mission.v_dock_mps", "0.01");
         assert!(
-            e.contains(":120: key `mission.v_dock_mps`: must be within control.v_min_mps"),
+            e.contains(":123: key `mission.v_dock_mps`: must be within control.v_min_mps"),
             "{e}"
         );
     }
