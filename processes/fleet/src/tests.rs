@@ -661,3 +661,38 @@ fn the_fleet_mission_on_the_fleet_map_keeps_one_truck_per_zone_and_finishes() {
     assert!(!b1_and_m_b, "a truck at b1 while another used m_b");
     assert!(w.max_waiting > 0, "traffic control had no work");
 }
+
+/// The bench's report of where a fleet stands still: on a single lane the
+/// truck planned second waits at the lane's end, and the end of its chain
+/// of waits is the first truck, driving its released base.
+#[test]
+fn the_end_of_a_chain_of_waits_is_the_truck_everybody_waits_for() {
+    let mut w = World::new(Arc::new(single_lane()), &[("t1", "pa"), ("t2", "pb")]).unwrap();
+    w.task("T1", "P1", "ka1", "kb2").unwrap();
+    w.task("T2", "P2", "kb1", "ka2").unwrap();
+    let mut ends = Vec::new();
+    for _ in 0..3000 {
+        w.tick().unwrap();
+        ends = w.manager.chain_ends();
+        if !ends.is_empty() {
+            break;
+        }
+    }
+    assert_eq!(ends.len(), 1, "{ends:?}");
+    assert!(ends[0].contains("waited for by 1"), "{ends:?}");
+    let (first, other) = (
+        &ends[0][..2],
+        if ends[0].starts_with("t1") {
+            "t2"
+        } else {
+            "t1"
+        },
+    );
+    assert!(["t1", "t2"].contains(&first), "{ends:?}");
+    // The other one is the one waiting.
+    assert!(
+        w.manager.waits().iter().any(|l| l.starts_with(other)),
+        "{:?}",
+        w.manager.waits()
+    );
+}

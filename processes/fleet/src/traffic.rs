@@ -343,6 +343,113 @@ impl Manager {
         out
     }
 
+    /// The ends of the chains of waits: per vehicle that others wait for
+    /// (at the head of a queue it needs) but that waits for nobody, what
+    /// it is doing (its route's progress).
+    pub fn chain_ends(&self) -> Vec<String> {
+        let g = &self.graph;
+        let head = |i: usize| -> Option<usize> {
+            let route = self.vehicles[i].route.as_ref()?;
+            if route.released + 1 >= route.nodes.len()
+                || route.released >= route.reached + self.lookahead
+                || self.vehicles[i].lost
+            {
+                return None;
+            }
+            let k = 2 * route.released + 1;
+            [route.resource(k), route.resource(k + 1)]
+                .into_iter()
+                .find_map(|r| {
+                    let j = self.res(r);
+                    let q = &self.queues[j];
+                    q.front()
+                        .copied()
+                        .filter(|&h| h != i)
+                        .or(self.held[j].filter(|&h| h != i))
+                })
+        };
+        let mut ends = std::collections::BTreeMap::<usize, usize>::new();
+        for i in 0..self.vehicles.len() {
+            let Some(mut at) = head(i) else { continue };
+            let mut steps = 0;
+            while let Some(n) = head(at) {
+                at = n;
+                steps += 1;
+                if steps > self.vehicles.len() {
+                    break;
+                }
+            }
+            *ends.entry(at).or_default() += 1;
+        }
+        ends.into_iter()
+            .map(|(e, n)| {
+                let v = &self.vehicles[e];
+                let what = match &v.route {
+                    Some(r) => format!(
+                        "route {} reached {} released {} of {} nodes, last {}",
+                        r.order_id,
+                        r.reached,
+                        r.released,
+                        r.nodes.len(),
+                        g.nodes[r.goal()].name
+                    ),
+                    None => format!("no route, {} queued", v.queue.len()),
+                };
+                format!(
+                    "{} waited for by {n}: at {}, {what}",
+                    v.serial, g.nodes[v.node].name
+                )
+            })
+            .collect()
+    }
+
+    /// Per vehicle without a route but with tasks queued: where it stands
+    /// and why its next task does not start (its stations' holders).
+    pub fn idle_report(&self) -> Vec<String> {
+        let g = &self.graph;
+        let mut out = Vec::new();
+        for (w, v) in self.vehicles.iter().enumerate() {
+            if v.lost || v.route.is_some() {
+                continue;
+            }
+            let Some(&t) = v.queue.front() else { continue };
+            let task = &self.tasks[t].0;
+            let blocked = self.blocked_nodes(w);
+            let why: Vec<String> = [&task.from, &task.to]
+                .iter()
+                .filter_map(|n| g.node(n))
+                .filter(|&n| blocked[n])
+                .map(|n| {
+                    let by: Vec<&str> = self
+                        .vehicles
+                        .iter()
+                        .enumerate()
+                        .filter(|&(i, o)| {
+                            i != w
+                                && match &o.route {
+                                    Some(r) => g.zone(r.goal()) == g.zone(n),
+                                    None => g.zone(o.node) == g.zone(n),
+                                }
+                        })
+                        .map(|(_, o)| o.serial.as_str())
+                        .collect();
+                    format!("{} taken by {by:?}", g.nodes[n].name)
+                })
+                .collect();
+            out.push(format!(
+                "{} idle at {} with {} queued: next {} {}->{} {}",
+                v.serial,
+                g.nodes[v.node].name,
+                v.queue.len(),
+                task.id,
+                task.from,
+                task.to,
+                why.join(", ")
+            ));
+        }
+        out
+    }
+
     fn cycle(&self) -> Option<Vec<usize>> {
         let waits: Vec<Option<usize>> = (0..self.vehicles.len())
             .map(|i| {

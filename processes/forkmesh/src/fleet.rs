@@ -218,6 +218,36 @@ pub fn bench(args: BenchArgs) -> Result<()> {
             .tasks()
             .filter(|(_, s)| matches!(s, TaskStatus::Done(_)))
             .count();
+        if done < added {
+            // Where it stands still: who waits for what, and what the rest do.
+            for w in world.manager.waits().iter().take(12) {
+                eprintln!("  {w}");
+            }
+            for line in world.manager.chain_ends().iter().take(12) {
+                eprintln!("  end of a chain: {line}");
+                let serial = line.split(' ').next().unwrap_or("");
+                if let Some(l) = world.links.iter().find(|l| l.serial == serial) {
+                    let ahead: Vec<String> = l
+                        .ahead()
+                        .iter()
+                        .map(|n| format!("{}{}", n.node_id, if n.released { "" } else { "*" }))
+                        .collect();
+                    eprintln!(
+                        "    its link: order {} node {} edge {:?} paused {} action {} held_up {} ahead {}",
+                        l.order_id(),
+                        l.node(),
+                        l.on_edge(),
+                        l.paused(),
+                        l.action_running(),
+                        l.held_up(),
+                        ahead.join(" ")
+                    );
+                }
+            }
+            for line in world.manager.idle_report().iter().take(12) {
+                eprintln!("  {line}");
+            }
+        }
         let us = |h: &Histogram<u64>, q: f64| h.value_at_quantile(q) as f64 / 1000.0;
         println!(
             "{:>8} {:>9} {:>7} {:>7} {:>9.1}us {:>9.1}us {:>9.1}us {:>9.1}us {:>9.0}",
