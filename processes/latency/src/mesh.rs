@@ -78,6 +78,11 @@ pub struct ActionKill {
 pub struct EndToEnd {
     /// Pose-triggered commands matched to the bridge's write.
     pub chains: u64,
+    /// Matched commands left out because their stamps do not follow one
+    /// another (read <= received <= published <= written): the command's
+    /// source stamp is its newest input's, and when the PLC's state came
+    /// after the pose it is that state's, not the NAV200 read.
+    pub not_from_the_pose: u64,
     /// NAV200 bytes read -> set-points written by the bridge (excluding the wire).
     pub pose_to_setpoints: Figures,
     /// Bytes read -> the action received the pose (driver, iceoryx2, wake-up).
@@ -487,6 +492,7 @@ fn end_to_end(
         Latency::new(),
     );
     let mut last_written = 0;
+    let mut not_from_the_pose = 0;
     let until = Instant::now() + Duration::from_secs_f64(seconds);
     while Instant::now() < until {
         if let Some(c) = commands.latest()?
@@ -500,10 +506,15 @@ fn end_to_end(
         {
             last_written = v.command_written_ns;
             if let Some((read, received, published)) = pending.remove(&v.command_seq) {
-                total.record_between(read, v.command_written_ns);
-                driver.record_between(read, received);
-                act.record_between(received, published);
-                bridge.record_between(published, v.command_written_ns);
+                let written = v.command_written_ns;
+                if read <= received && received <= published && published <= written {
+                    total.record_between(read, written);
+                    driver.record_between(read, received);
+                    act.record_between(received, published);
+                    bridge.record_between(published, written);
+                } else {
+                    not_from_the_pose += 1;
+                }
             }
         }
         pending.retain(|_, (read, ..)| now_ns().saturating_sub(*read) < 1_000_000_000);
@@ -520,6 +531,7 @@ fn end_to_end(
     let wire = shared::serial::PortSpec::from_config(&cfg.serial.plc).wire_time(write_bytes);
     Ok(EndToEnd {
         chains: total.hist.len(),
+        not_from_the_pose,
         pose_to_setpoints: Figures::of(&total),
         driver_hop: Figures::of(&driver),
         action_hop: Figures::of(&act),
@@ -697,8 +709,8 @@ impl MeshReport {
         let e = &self.end_to_end;
         let _ = writeln!(
             s,
-            "\nmesh: end to end, NAV200 bytes read -> set-points written by the bridge ({} chains, action driving)",
-            e.chains
+            "\nmesh: end to end, NAV200 bytes read -> set-points written by the bridge ({} chains, action driving; {} left out, their source the PLC's state)",
+            e.chains, e.not_from_the_pose
         );
         let _ = writeln!(
             s,
