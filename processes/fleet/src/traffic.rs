@@ -348,31 +348,13 @@ impl Manager {
     /// it is doing (its route's progress).
     pub fn chain_ends(&self) -> Vec<String> {
         let g = &self.graph;
-        let head = |i: usize| -> Option<usize> {
-            let route = self.vehicles[i].route.as_ref()?;
-            if route.released + 1 >= route.nodes.len()
-                || route.released >= route.reached + self.lookahead
-                || self.vehicles[i].lost
-            {
-                return None;
-            }
-            let k = 2 * route.released + 1;
-            [route.resource(k), route.resource(k + 1)]
-                .into_iter()
-                .find_map(|r| {
-                    let j = self.res(r);
-                    let q = &self.queues[j];
-                    q.front()
-                        .copied()
-                        .filter(|&h| h != i)
-                        .or(self.held[j].filter(|&h| h != i))
-                })
-        };
         let mut ends = std::collections::BTreeMap::<usize, usize>::new();
         for i in 0..self.vehicles.len() {
-            let Some(mut at) = head(i) else { continue };
+            let Some(mut at) = self.waits_for(i) else {
+                continue;
+            };
             let mut steps = 0;
-            while let Some(n) = head(at) {
+            while let Some(n) = self.waits_for(at) {
                 at = n;
                 steps += 1;
                 if steps > self.vehicles.len() {
@@ -450,25 +432,29 @@ impl Manager {
         out
     }
 
+    /// The vehicle `i` waits for: the head of the queue of the next
+    /// resource it needs, when that is another vehicle.
+    fn waits_for(&self, i: usize) -> Option<usize> {
+        let route = self.vehicles[i].route.as_ref()?;
+        // Still a base to drive, or nothing more to ask for: not waiting.
+        if route.released + 1 >= route.nodes.len()
+            || route.released >= route.reached + self.lookahead
+            || self.vehicles[i].lost
+        {
+            return None;
+        }
+        let k = 2 * route.released + 1;
+        [route.resource(k), route.resource(k + 1)]
+            .into_iter()
+            .find_map(|r| {
+                let q = &self.queues[self.res(r)];
+                q.front().copied().filter(|&h| h != i)
+            })
+    }
+
     fn cycle(&self) -> Option<Vec<usize>> {
         let waits: Vec<Option<usize>> = (0..self.vehicles.len())
-            .map(|i| {
-                let route = self.vehicles[i].route.as_ref()?;
-                // Still a base to drive, or nothing more to ask for: not waiting.
-                if route.released + 1 >= route.nodes.len()
-                    || route.released >= route.reached + self.lookahead
-                    || self.vehicles[i].lost
-                {
-                    return None;
-                }
-                let k = 2 * route.released + 1;
-                [route.resource(k), route.resource(k + 1)]
-                    .into_iter()
-                    .find_map(|r| {
-                        let q = &self.queues[self.res(r)];
-                        q.front().copied().filter(|&h| h != i)
-                    })
-            })
+            .map(|i| self.waits_for(i))
             .collect();
         for start in 0..waits.len() {
             let mut seen = vec![start];
