@@ -390,7 +390,7 @@ impl Deliberative {
         let result = self.planner.site(to_site).and_then(|site| {
             let route = self.planner.route_leg(&r.spec, leg)?;
             self.planner
-                .travel_on(from, start, &site, &r.failed, step.fork_m, route.as_deref())
+                .travel(from, start, &site, &r.failed, step.fork_m, route.as_deref())
         });
         match result {
             Ok(mut travel) => {

@@ -60,7 +60,7 @@ pub struct Graph {
 }
 
 /// An undirected edge by index, smaller first.
-fn key(a: usize, b: usize) -> (usize, usize) {
+pub(crate) fn key(a: usize, b: usize) -> (usize, usize) {
     (a.min(b), a.max(b))
 }
 

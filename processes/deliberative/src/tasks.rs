@@ -11,7 +11,7 @@
 //! at the approach pose the carriage is `approach_m` from the face, where the
 //! camera measures the pallet and from where the last via point leads in.
 
-use crate::planner::{AT_NODE_M, Graph, Join, PlanError};
+use crate::planner::{AT_NODE_M, Graph, Join, PlanError, key};
 use shared::config::{MissionParams, TaskSpec, VehicleConfig};
 use shared::geometry::Pose2;
 use shared::map::{Map, Station};
@@ -189,22 +189,6 @@ impl TaskPlanner {
         })
     }
 
-    /// Travel from `from` to the approach pose of `to`, over the graph from
-    /// the via point `start` (a replan: where the failed leg began), else from
-    /// where `from` joins the graph, without `failed` edges. A join on an edge
-    /// leads on to either end of it, whichever makes the shorter route; start
-    /// and goal on one edge go straight along it.
-    pub fn travel(
-        &self,
-        from: Pose2,
-        start: Option<usize>,
-        to: &Site,
-        failed: &[(usize, usize)],
-        fork_m: f64,
-    ) -> Result<Step, TaskError> {
-        self.travel_on(from, start, to, failed, fork_m, None)
-    }
-
     /// The via points of the task's route before its pick (leg 0) and
     /// between its pick and its drop (leg 1), stations left out; None
     /// when the task gives no route.
@@ -232,13 +216,19 @@ impl TaskPlanner {
         ))
     }
 
-    /// [`Self::travel`], kept to `route` when one is given (the via points
-    /// of a fleet manager's route, in order): the way may use only the
-    /// edges between its consecutive via points and the edges where the
-    /// start and the goal join the graph. Failed edges are not left out
-    /// then: the manager holds the way for this truck along its route only,
-    /// so a blocked way is tried again, not driven round.
-    pub fn travel_on(
+    /// Travel from `from` to the approach pose of `to`, over the graph from
+    /// the via point `start` (a replan: where the failed leg began), else from
+    /// where `from` joins the graph, without `failed` edges. A join on an edge
+    /// leads on to either end of it, whichever makes the shorter route; start
+    /// and goal on one edge go straight along it.
+    ///
+    /// Kept to `route` when one is given (the via points of a fleet
+    /// manager's route, in order): the way may use only the edges between
+    /// its consecutive via points and the edges where the start and the
+    /// goal join the graph. Failed edges are not left out then: the manager
+    /// holds the way for this truck along its route only, so a blocked way
+    /// is tried again, not driven round.
+    pub fn travel(
         &self,
         from: Pose2,
         start: Option<usize>,
@@ -261,11 +251,10 @@ impl TaskPlanner {
         let failed = match route {
             Some(via) => {
                 let on = |a: usize, b: usize| {
-                    via.windows(2)
-                        .any(|w| (w[0] == a && w[1] == b) || (w[0] == b && w[1] == a))
-                        || [(start_join.a, start_join.b), (to.entry.a, to.entry.b)]
-                            .iter()
-                            .any(|&(p, q)| (p, q) == (a, b) || (q, p) == (a, b))
+                    let e = key(a, b);
+                    via.windows(2).any(|w| key(w[0], w[1]) == e)
+                        || key(start_join.a, start_join.b) == e
+                        || key(to.entry.a, to.entry.b) == e
                 };
                 off_route = g.edges().filter(|&(a, b)| !on(a, b)).collect();
                 off_route.as_slice()
@@ -277,11 +266,7 @@ impl TaskPlanner {
         let name = |n: usize| g.name(n).unwrap_or("?").to_string();
         let failed_names: Vec<(String, String)> =
             failed.iter().map(|&(a, b)| (name(a), name(b))).collect();
-        let is_failed = |a: usize, b: usize| {
-            failed
-                .iter()
-                .any(|&(p, q)| (p, q) == (a, b) || (q, p) == (a, b))
-        };
+        let is_failed = |a: usize, b: usize| failed.iter().any(|&(p, q)| key(p, q) == key(a, b));
         // Nodes of joins and paths are the graph's own.
         let at = |n: usize| g.xy(n).unwrap_or((f64::NAN, f64::NAN));
         let dist = |j: &Join, n: usize| {
@@ -462,7 +447,7 @@ impl TaskPlanner {
         engage.tag_id = tag_id;
         let (leg0, leg1) = (self.route_leg(task, 0)?, self.route_leg(task, 1)?);
         Ok(vec![
-            self.travel_on(from, None, &pick, &[], engage_h, leg0.as_deref())?,
+            self.travel(from, None, &pick, &[], engage_h, leg0.as_deref())?,
             engage,
             self.fork(StepKind::Lift, pick.engaged, lifted_h, true),
             self.dock(
@@ -472,7 +457,7 @@ impl TaskPlanner {
                 lifted_h,
                 true,
             ),
-            self.travel_on(
+            self.travel(
                 pick.approach,
                 None,
                 &drop,
@@ -609,7 +594,7 @@ mod tests {
         // Stuck between v2 and v3: start again from v2 without v2-v3.
         let at = Pose2::new(17.0, 3.0, 0.0);
         let s = tp
-            .travel(at, Some(n("v2")), &pick, &[(n("v2"), n("v3"))], 0.05)
+            .travel(at, Some(n("v2")), &pick, &[(n("v2"), n("v3"))], 0.05, None)
             .unwrap();
         let names: Vec<_> = s
             .via
@@ -625,6 +610,7 @@ mod tests {
                 &pick,
                 &[(n("v2"), n("v3")), (n("v1"), n("v2"))],
                 0.05,
+                None,
             )
             .unwrap_err();
         assert!(matches!(e, TaskError::NoPath(_)), "{e}");
@@ -669,7 +655,7 @@ pallets = [{ name = "P1", station = "side", tag_id = 4 }]
         assert_eq!((j.node(), (j.a, j.b)), (None, (0, 1)), "{j:?}");
         assert!((j.x - 6.0).abs() < 1e-3 && j.y.abs() < 1e-9, "{j:?}");
         let home = Pose2::new(-2.0, 0.0, 0.0);
-        let s = tp.travel(home, None, &side, &[], 0.05).unwrap();
+        let s = tp.travel(home, None, &side, &[], 0.05, None).unwrap();
         let xy: Vec<_> = s.via.iter().map(|v| (v.x, v.y)).collect();
         assert!(
             xy.iter().all(|p| p.0 < 6.0 + 1e-3),
@@ -680,7 +666,9 @@ pallets = [{ name = "P1", station = "side", tag_id = 4 }]
         assert!((s.length_m - 9.0).abs() < 1e-3, "{}", s.length_m);
         // From the station on towards v3: straight to v2, not back by v1.
         let end = tp.site("end").unwrap();
-        let s = tp.travel(side.approach, None, &end, &[], 0.05).unwrap();
+        let s = tp
+            .travel(side.approach, None, &end, &[], 0.05, None)
+            .unwrap();
         let nodes: Vec<_> = s.via.iter().map(|v| v.node).collect();
         assert_eq!(nodes, [None, None, Some(1), Some(2), None], "{:?}", s.via);
         // 1 m onto the aisle, 4 m to v2, 8 m to v3, 1 m to the approach.
@@ -708,7 +696,7 @@ pallets = [{ name = "P1", station = "side", tag_id = 4 }]
         let tp = aisle();
         let side = tp.site("side").unwrap();
         let s = tp
-            .travel(Pose2::new(3.0, 0.8, 0.0), None, &side, &[], 0.05)
+            .travel(Pose2::new(3.0, 0.8, 0.0), None, &side, &[], 0.05, None)
             .unwrap();
         let xy: Vec<_> = s.via.iter().map(|v| (v.x, v.y)).collect();
         assert_eq!(
@@ -785,7 +773,7 @@ pallets = [{ name = "P1", station = "side", tag_id = 4 }]
         let leg = tp.route_leg(&t, 1).unwrap();
         let (n_b, n_c) = (tp.graph.node("n_b").unwrap(), tp.graph.node("n_c").unwrap());
         let again = tp
-            .travel_on(
+            .travel(
                 tp.site("east").unwrap().approach,
                 None,
                 &a2,
