@@ -109,10 +109,11 @@ impl Follower {
         let new = order.order_id != self.link.order_id();
         let mv = if new {
             match pallet_move(order).and_then(|mv| {
-                if let Some(n) = order.nodes.iter().find(|n| n.node_id.len() > 24) {
+                if let Some(n) = order.nodes.iter().find(|n| n.node_id.len() > msg::NAME_LEN) {
                     Err(format!(
-                        "node `{}`: this vehicle's layers take names of 24 bytes at most",
-                        n.node_id
+                        "node `{}`: this vehicle's layers take names of {} bytes at most",
+                        n.node_id,
+                        msg::NAME_LEN
                     ))
                 } else if order.nodes.len() > msg::MAX_ROUTE {
                     Err(format!(
@@ -351,7 +352,7 @@ impl Work {
             from: msg::name(&self.from),
             to: msg::name(&self.to),
             route_len: self.route.len().min(msg::MAX_ROUTE) as u8,
-            route: std::array::from_fn(|i| self.route.get(i).map_or([0; 24], |n| msg::name(n))),
+            route: std::array::from_fn(|i| msg::name(self.route.get(i).map_or("", String::as_str))),
         }
     }
 }

@@ -587,12 +587,15 @@ pub struct ActionStatus {
     pub distance_m: f64,
 }
 
-/// A fixed-size name (station, pallet, process) in a message.
-pub type Name = [u8; 24];
+/// The bytes of a [`Name`].
+pub const NAME_LEN: usize = 24;
 
-/// `s` as a [`Name`] (cut at 24 bytes).
+/// A fixed-size name (station, pallet, process) in a message.
+pub type Name = [u8; NAME_LEN];
+
+/// `s` as a [`Name`] (cut at [`NAME_LEN`] bytes).
 pub fn name(s: &str) -> Name {
-    let mut n = [0; 24];
+    let mut n = [0; NAME_LEN];
     let k = s.len().min(n.len());
     n[..k].copy_from_slice(&s.as_bytes()[..k]);
     n
