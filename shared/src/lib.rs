@@ -23,6 +23,7 @@ pub mod map;
 pub mod model;
 #[cfg(feature = "plot")]
 pub mod plot;
+pub mod procfs;
 #[cfg(feature = "devices")]
 pub mod protocol;
 pub mod rt;
@@ -30,4 +31,5 @@ pub mod rt;
 pub mod serial;
 #[cfg(feature = "stats")]
 pub mod stats;
+pub mod stop;
 pub mod validate;

@@ -43,7 +43,10 @@ pub fn run(cmd: FleetCommand) -> Result<()> {
         FleetCommand::Messages { out } => messages(&out),
         FleetCommand::Run(args) => {
             shared::logging::init("fleet");
-            fleet_link::manager::run(args, stop_on_signal())
+            // The manager runs no iceoryx2 node: Ctrl-C and SIGTERM stop it
+            // at its next round.
+            shared::stop::install();
+            fleet_link::manager::run(args, shared::stop::flag())
         }
         FleetCommand::Task(args) => fleet_link::manager::task(&args),
         FleetCommand::Status(args) => fleet_link::manager::status(&args),
@@ -54,27 +57,6 @@ pub fn run(cmd: FleetCommand) -> Result<()> {
             crate::fleet_sim::sim(args)
         }
     }
-}
-
-/// A flag that SIGINT and SIGTERM set: the manager runs no iceoryx2 node
-/// (whose handlers the mesh's processes use), and Zenoh's threads must not
-/// be cut off by the default action, so it stops at its next round.
-fn stop_on_signal() -> &'static std::sync::atomic::AtomicBool {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    static STOP: AtomicBool = AtomicBool::new(false);
-    extern "C" fn on_signal(_: libc::c_int) {
-        STOP.store(true, Ordering::SeqCst);
-    }
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: the handler only stores to an atomic.
-        unsafe {
-            libc::signal(
-                sig,
-                on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t,
-            );
-        }
-    }
-    &STOP
 }
 
 fn messages(out: &std::path::Path) -> Result<()> {

@@ -180,52 +180,7 @@ fn parse_kill(arg: &str, serials: &[String]) -> Result<(String, f64)> {
     Ok((serial.to_string(), at))
 }
 
-/// CPU time of a process tree, s: every live process's user and system
-/// time, and what the reaped children of each had used (a restarted
-/// process's earlier runs).
-fn tree_cpu_s(pid: u32) -> f64 {
-    // SAFETY: sysconf has no memory effects.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
-    process_tree(pid)
-        .iter()
-        .filter_map(|p| std::fs::read_to_string(format!("/proc/{p}/stat")).ok())
-        .map(|stat| {
-            // After the command's closing parenthesis: fields 3 onwards;
-            // utime, stime, cutime, cstime are fields 14 to 17.
-            let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
-            let f: Vec<f64> = rest
-                .split_whitespace()
-                .skip(11)
-                .take(4)
-                .filter_map(|v| v.parse().ok())
-                .collect();
-            f.iter().sum::<f64>() / hz
-        })
-        .sum()
-}
-
-/// A process and every process below it (from /proc's children lists).
-fn process_tree(pid: u32) -> Vec<u32> {
-    let mut all = vec![pid];
-    let mut i = 0;
-    while i < all.len() {
-        let p = all[i];
-        let tasks = std::fs::read_dir(format!("/proc/{p}/task"))
-            .into_iter()
-            .flatten();
-        for t in tasks.flatten() {
-            let kids = std::fs::read_to_string(t.path().join("children")).unwrap_or_default();
-            all.extend(
-                kids.split_whitespace()
-                    .filter_map(|k| k.parse::<u32>().ok()),
-            );
-        }
-        i += 1;
-    }
-    all
-}
-
-/// The children of a run, stopped (SIGINT, then SIGKILL) when dropped, and
+/// The children of a run, stopped (SIGTERM, then SIGKILL) when dropped, and
 /// the run's folder and domains removed.
 struct Run {
     dir: PathBuf,
@@ -264,7 +219,7 @@ impl Run {
             return 0;
         };
         let (_, mut child) = self.children.remove(i);
-        let tree = process_tree(child.id());
+        let tree = shared::procfs::tree(child.id());
         for &p in &tree {
             // SAFETY: kill on pids of our own child's tree.
             unsafe {
@@ -278,7 +233,13 @@ impl Run {
     /// CPU time of the child `label` and everything below it, s.
     fn cpu_s(&self, label: &str) -> Option<f64> {
         let (_, c) = self.children.iter().find(|(l, _)| l == label)?;
-        Some(tree_cpu_s(c.id()))
+        // Every live process's time and what the reaped ones had used.
+        Some(
+            shared::procfs::tree(c.id())
+                .iter()
+                .filter_map(|&p| shared::procfs::cpu_seconds(p, true))
+                .sum(),
+        )
     }
 
     fn stop(&mut self) {
@@ -287,7 +248,10 @@ impl Run {
         for (_, c) in self.children.iter().rev() {
             // SAFETY: kill on our own child's pid.
             unsafe {
-                libc::kill(c.id() as i32, libc::SIGINT);
+                // SIGTERM, not SIGINT: a run started in the background
+                // (a shell's `&`) hands its children SIGINT ignored, and the
+                // manager's handler leaves an ignored signal ignored.
+                libc::kill(c.id() as i32, libc::SIGTERM);
             }
         }
         let deadline = Instant::now() + Duration::from_secs(15);

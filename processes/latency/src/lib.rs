@@ -13,7 +13,6 @@ pub mod peer;
 pub mod protective;
 pub mod report;
 pub mod sock;
-mod stop;
 
 pub use payload::PayloadKind;
 pub use peer::{ChildGuard, PEER_SUBCOMMAND, Peer, Transport, peer_main};
@@ -261,7 +260,7 @@ fn sample_loop(
     let mut seq = 0;
     let warm_until = Instant::now() + cap / 4;
     for _ in 0..warmup {
-        if stop::requested() {
+        if shared::stop::requested() {
             bail!(INTERRUPTED);
         }
         round(seq)?;
@@ -274,7 +273,7 @@ fn sample_loop(
     let start = Instant::now();
     let mut capped = false;
     while one_way.hist.len() < n {
-        if stop::requested() {
+        if shared::stop::requested() {
             bail!(INTERRUPTED);
         }
         let (ow, rtt) = round(seq)?;
@@ -441,7 +440,7 @@ fn measure_all(
                         .with_context(|| format!("{} {} {}", g.name(), t.name(), p.name()));
                     for mut b in burners {
                         if let Err(e) = b.check_alive()
-                            && !stop::requested()
+                            && !shared::stop::requested()
                         {
                             eprintln!(
                                 "latency: warning: {e:#} (the load was not there throughout)"
@@ -449,7 +448,7 @@ fn measure_all(
                         }
                         b.kill();
                     }
-                    if stop::requested() {
+                    if shared::stop::requested() {
                         bail!(INTERRUPTED);
                     }
                     let s = s?;
@@ -513,7 +512,7 @@ fn write_json(args: &LatencyArgs, report: &Report) -> Result<()> {
 /// `--peer-exe`; then, unless `--no-mesh` or a foreign peer, the mesh cases
 /// with this executable.
 pub fn run(args: &LatencyArgs) -> Result<Report> {
-    stop::install();
+    shared::stop::install();
     let peer = match &args.peer_exe {
         Some(exe) => Peer::standalone(exe),
         None => Peer::current_exe()?,

@@ -559,18 +559,6 @@ pub struct RecorderCost {
     pub seconds: f64,
 }
 
-/// utime + stime of a process, s (None: gone).
-fn cpu_seconds(pid: u32) -> Option<f64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let (_, rest) = stat.rsplit_once(')')?;
-    let fields: Vec<&str> = rest.split_whitespace().collect();
-    // After the name: state is field 3, utime 14 and stime 15 (1-based).
-    let ticks: u64 = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
-    // SAFETY: sysconf has no preconditions.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
-    Some(ticks as f64 / hz)
-}
-
 /// The supervisor's and its children's pids, by name ("up" for the supervisor).
 fn mesh_pids(status: &SupervisorStatus) -> Vec<(String, u32)> {
     let mut pids = vec![("up".to_string(), status.supervisor_pid)];
@@ -609,13 +597,16 @@ fn drive_in(exe: &Path, tag: &str, up_args: &[&str], seconds: f64) -> Result<(En
         ready(&sup)
     })?;
     let pids = mesh_pids(&status);
-    let before: Vec<Option<f64>> = pids.iter().map(|(_, p)| cpu_seconds(*p)).collect();
+    let before: Vec<Option<f64>> = pids
+        .iter()
+        .map(|(_, p)| shared::procfs::cpu_seconds(*p, false))
+        .collect();
     let t0 = Instant::now();
     let e2e = end_to_end(&m.domain, &vehicle, &commands, &truth, seconds)?;
     let wall = t0.elapsed().as_secs_f64();
     let (mut mesh_cpu, mut recorder_cpu) = (0.0, 0.0);
     for ((name, pid), b) in pids.iter().zip(before) {
-        if let (Some(b), Some(a)) = (b, cpu_seconds(*pid)) {
+        if let (Some(b), Some(a)) = (b, shared::procfs::cpu_seconds(*pid, false)) {
             let pct = 100.0 * (a - b) / wall;
             mesh_cpu += pct;
             if name == "recorder" {

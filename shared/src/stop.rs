@@ -1,8 +1,10 @@
-//! Ctrl-C and SIGTERM: finish the current round trip, stop the children,
-//! remove the run's shared memory, then exit. A second signal exits at once.
-//! Installed by [`crate::run`] only (the command line), never by the library
-//! functions that tests call; a signal that was ignored when the tool started
-//! (a background job) stays ignored.
+//! Ctrl-C and SIGTERM for a command that runs no iceoryx2 node (whose
+//! handlers [`crate::ipc`] chains): the first sets a flag the command's loop
+//! looks at (`forkmesh latency` finishes its round trip and cleans up, the
+//! fleet manager stops at its next round); a second exits at once. Installed
+//! by the command line only, never by library functions that tests call; a
+//! signal that was ignored when the command started (a background job)
+//! stays ignored.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -18,6 +20,11 @@ extern "C" fn on_signal(_: libc::c_int) {
 /// True once SIGINT or SIGTERM arrived.
 pub fn requested() -> bool {
     REQUESTED.load(Ordering::Relaxed)
+}
+
+/// The flag itself, for a loop that takes one.
+pub fn flag() -> &'static AtomicBool {
+    &REQUESTED
 }
 
 pub fn install() {
