@@ -48,8 +48,8 @@ pub struct Inputs<'a> {
 }
 
 /// Why the sequencer holds in Fault.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum FaultCause {
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub(crate) enum FaultCause {
     /// E-stop or bumper: an operator's reset.
     Safety,
     /// The PLC's watchdog: the bridge re-arms it.
@@ -68,31 +68,20 @@ pub struct Geometry {
 pub struct Sequencer {
     p: MissionParams,
     geometry: Geometry,
-    state: SeqState,
+    /// What a restart goes on from, written by the checkpoint as it is.
+    progress: Progress,
     previous: SeqState,
-    transitions: u64,
     reason: String,
     events: Events,
     plan: Option<Plan>,
-    revision: u32,
-    task_id: u32,
-    step_index: usize,
-    /// Recovery steps run before `step_index` (after a missed engagement).
-    extra: VecDeque<PlanStep>,
     current: Option<PlanStep>,
-    /// The next via point of a travel step, and the via point the running
-    /// path command's second point is.
-    via_index: usize,
     path_base: usize,
-    command: ActionCommand,
     /// A command not yet published.
     pending: bool,
     step_started_ns: u64,
     avoid_started_ns: u64,
     measure_started_ns: u64,
     samples: Vec<Pallet>,
-    engage_goal: Option<(Pose2, f64)>,
-    waiting_replan: bool,
     /// Path tracking runs a reversed leg to `via_index`.
     reversing: bool,
     /// ... that ends short of it (REVERSE_MAX_M).
@@ -104,12 +93,6 @@ pub struct Sequencer {
     blocked_since: Option<u64>,
     /// Backing out after TO, since this time.
     backing_out: Option<u64>,
-    replan_requests: u32,
-    failed: (u16, u16),
-    tasks_completed: u32,
-    engage_attempts: u32,
-    missed_engagements: u32,
-    fault: Option<FaultCause>,
     /// The PLC has been ready (armed) at least once.
     seen_ready: bool,
     /// Plans refused because their status byte names no status (counted once
@@ -120,8 +103,6 @@ pub struct Sequencer {
     stale_since: Option<u64>,
     /// The operator pressed reset (seen, not yet acted on).
     reset_pressed: bool,
-    paused_by_operator: bool,
-    operator_seq: u64,
     distance_left_m: f64,
     last_pose: Option<Pose2>,
     /// Restored from a checkpoint: adopt the plan of the saved revision and
@@ -132,32 +113,35 @@ pub struct Sequencer {
     now_ns: u64,
 }
 
-/// What a restarted sequencer needs to go on where its predecessor was
-/// (the plan itself comes again from the deliberative layer). Written on
-/// every change ([`shared::checkpoint`]).
+/// The part of the sequencer's state a restarted sequencer goes on from
+/// (the plan itself comes again from the deliberative layer): the core's
+/// own fields, written by the checkpoint as they are on every change
+/// ([`shared::checkpoint`]) and checked on load ([`crate::resume`]).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Resume {
-    pub state: u8,
-    pub task_id: u32,
-    pub revision: u32,
-    pub step_index: usize,
-    /// Recovery steps: kind, direction, goal (x, y, theta), fork, loaded after.
-    pub extra: Vec<(u8, u8, Pose2, f64, bool)>,
-    pub via_index: usize,
-    pub engage_goal: Option<(Pose2, f64)>,
-    pub waiting_replan: bool,
-    pub replan_requests: u32,
-    pub failed: (u16, u16),
-    pub tasks_completed: u32,
-    pub engage_attempts: u32,
-    pub missed_engagements: u32,
-    pub transitions: u64,
-    pub operator_seq: u64,
-    pub fault_safety: bool,
-    /// The last action command's seq: a restarted sequencer counts on from
-    /// it, so that its first command is new to the action process.
-    pub command_seq: u64,
-    pub paused_by_operator: bool,
+pub struct Progress {
+    pub(crate) state: SeqState,
+    pub(crate) transitions: u64,
+    pub(crate) task_id: u32,
+    pub(crate) revision: u32,
+    pub(crate) step_index: usize,
+    /// Recovery steps run before `step_index` (after a missed engagement).
+    pub(crate) extra: VecDeque<PlanStep>,
+    /// The next via point of a travel step, and the via point the running
+    /// path command's second point is.
+    pub(crate) via_index: usize,
+    /// The last command (a restarted sequencer counts on from its seq, so
+    /// that its first command is new to the action process).
+    pub(crate) command: ActionCommand,
+    pub(crate) engage_goal: Option<(Pose2, f64)>,
+    pub(crate) waiting_replan: bool,
+    pub(crate) replan_requests: u32,
+    pub(crate) failed: (u16, u16),
+    pub(crate) tasks_completed: u32,
+    pub(crate) engage_attempts: u32,
+    pub(crate) missed_engagements: u32,
+    pub(crate) fault: Option<FaultCause>,
+    pub(crate) operator_seq: u64,
+    pub(crate) paused_by_operator: bool,
 }
 
 /// What a tick decided.
@@ -223,45 +207,47 @@ impl Sequencer {
         Self {
             p,
             geometry,
-            state: SeqState::Idle,
+            progress: Progress {
+                state: SeqState::Idle,
+                transitions: 0,
+                task_id: 0,
+                revision: 0,
+                step_index: 0,
+                extra: VecDeque::new(),
+                via_index: 0,
+                command: ActionCommand::default(),
+                engage_goal: None,
+                waiting_replan: false,
+                replan_requests: 0,
+                failed: (NOT_A_NODE, NOT_A_NODE),
+                tasks_completed: 0,
+                engage_attempts: 0,
+                missed_engagements: 0,
+                fault: None,
+                operator_seq: 0,
+                paused_by_operator: false,
+            },
             previous: SeqState::Idle,
-            transitions: 0,
             reason: "no plan yet".into(),
             events: Events::default(),
             plan: None,
-            revision: 0,
-            task_id: 0,
-            step_index: 0,
-            extra: VecDeque::new(),
             current: None,
-            via_index: 0,
             path_base: 0,
-            command: ActionCommand::default(),
             pending: false,
             step_started_ns: 0,
             avoid_started_ns: 0,
             measure_started_ns: 0,
             samples: Vec::new(),
-            engage_goal: None,
-            waiting_replan: false,
             backing_out: None,
             blocked_since: None,
             reversing: false,
             reverse_short: false,
             path_end: None,
-            replan_requests: 0,
-            failed: (NOT_A_NODE, NOT_A_NODE),
-            tasks_completed: 0,
-            engage_attempts: 0,
-            missed_engagements: 0,
-            fault: None,
             seen_ready: false,
             refused_plans: 0,
             refused_revision: None,
             stale_since: None,
             reset_pressed: false,
-            paused_by_operator: false,
-            operator_seq: 0,
             distance_left_m: 0.0,
             last_pose: None,
             emitted: Vec::new(),
@@ -276,103 +262,57 @@ impl Sequencer {
     }
 
     pub fn state(&self) -> SeqState {
-        self.state
+        self.progress.state
     }
 
-    /// The checkpoint of now.
-    pub fn resume_point(&self) -> Resume {
-        Resume {
-            state: self.state as u8,
-            task_id: self.task_id,
-            revision: self.revision,
-            step_index: self.step_index,
-            extra: self
-                .extra
-                .iter()
-                .map(|s| {
-                    let goal = Pose2::new(s.goal_x_m, s.goal_y_m, s.goal_theta_rad);
-                    (s.kind, s.direction, goal, s.fork_m, s.loaded_after)
-                })
-                .collect(),
-            via_index: self.via_index,
-            engage_goal: self.engage_goal,
-            waiting_replan: self.waiting_replan,
-            replan_requests: self.replan_requests,
-            failed: self.failed,
-            tasks_completed: self.tasks_completed,
-            engage_attempts: self.engage_attempts,
-            missed_engagements: self.missed_engagements,
-            transitions: self.transitions,
-            operator_seq: self.operator_seq,
-            fault_safety: self.fault == Some(FaultCause::Safety),
-            command_seq: self.command.seq,
-            paused_by_operator: self.paused_by_operator,
-        }
+    /// What a checkpoint keeps of now.
+    pub fn progress(&self) -> &Progress {
+        &self.progress
     }
 
     /// Go on from a predecessor's checkpoint: the running step starts again
     /// from where the vehicle is once the plan of that revision arrives.
-    pub fn resume_from(&mut self, r: &Resume) {
-        // The loader checks a checkpoint (see `Consistent`); one whose state
-        // names nothing is not resumed from, whoever hands it here.
-        let Ok(state) = SeqState::try_from(r.state) else {
-            tracing::warn!("checkpoint refused: state byte {} names no state", r.state);
-            return;
+    pub fn resume_from(&mut self, saved: &Progress) {
+        let state = saved.state;
+        self.progress = saved.clone();
+        // Well past the last saved seq (the predecessor may have published
+        // commands after its last checkpoint); the command itself is made
+        // again by the step.
+        self.progress.command = ActionCommand {
+            seq: saved.command.seq.saturating_add(RESUME_SEQ_GAP),
+            ..Default::default()
         };
-        self.task_id = r.task_id;
-        self.revision = r.revision;
-        self.step_index = r.step_index;
-        self.extra = r
-            .extra
-            .iter()
-            .map(|&(kind, direction, goal, fork_m, loaded_after)| PlanStep {
-                kind,
-                direction,
-                goal_x_m: goal.x,
-                goal_y_m: goal.y,
-                goal_theta_rad: goal.theta,
-                fork_m,
-                loaded_after,
-                ..Default::default()
-            })
-            .collect();
-        self.via_index = r.via_index;
-        self.engage_goal = r.engage_goal;
-        self.waiting_replan = r.waiting_replan;
-        self.replan_requests = r.replan_requests;
-        self.failed = r.failed;
-        self.tasks_completed = r.tasks_completed;
-        self.engage_attempts = r.engage_attempts;
-        self.missed_engagements = r.missed_engagements;
-        self.transitions = r.transitions;
-        self.operator_seq = r.operator_seq;
-        // Well past the last saved seq: the predecessor may have published
-        // commands after its last checkpoint.
-        self.command.seq = r.command_seq.saturating_add(RESUME_SEQ_GAP);
-        self.paused_by_operator = r.paused_by_operator;
-        if r.fault_safety {
-            // A fault held before the restart is held still: only a reset clears it.
-            self.fault = Some(FaultCause::Safety);
-            self.state = SeqState::Fault;
+        // A fault held before the restart is held still: only a reset clears
+        // it. A trip or a stale input is seen again from the inputs.
+        self.progress.fault = saved.fault.filter(|&f| f == FaultCause::Safety);
+        self.progress.state = if self.progress.fault.is_some() {
+            SeqState::Fault
         } else if matches!(state, SeqState::Done | SeqState::Failed | SeqState::Idle) {
-            self.state = state;
-        }
+            state
+        } else {
+            // Until the plan of the saved revision arrives.
+            SeqState::Idle
+        };
         self.resuming = is_active(state) || state == SeqState::Fault || state == SeqState::Paused;
         self.reason = format!("resumed from a checkpoint in {}", state.label());
     }
 
     /// Operator presses older than this process were handled by the one before.
     pub fn ignore_operator_before(&mut self, seq: u64) {
-        self.operator_seq = seq;
+        self.progress.operator_seq = seq;
     }
 
     fn go(&mut self, next: SeqState, reason: impl Into<String>) {
         let reason = reason.into();
-        if next != self.state {
-            tracing::info!("{} -> {}: {reason}", self.state.label(), next.label());
-            self.previous = self.state;
-            self.state = next;
-            self.transitions += 1;
+        if next != self.progress.state {
+            tracing::info!(
+                "{} -> {}: {reason}",
+                self.progress.state.label(),
+                next.label()
+            );
+            self.previous = self.progress.state;
+            self.progress.state = next;
+            self.progress.transitions += 1;
             self.reason = reason;
             let m = self.message(self.now_ns, 0);
             self.emitted.push(m);
@@ -384,8 +324,8 @@ impl Sequencer {
     fn issue(&mut self, now_ns: u64, mode: ActionMode, f: impl FnOnce(&mut ActionCommand)) {
         let mut c = ActionCommand {
             stamp_ns: now_ns,
-            seq: self.command.seq + 1,
-            step_id: self.task_id << 8 | self.step_index as u32,
+            seq: self.progress.command.seq + 1,
+            step_id: self.progress.task_id << 8 | self.progress.step_index as u32,
             mode: mode as u8,
             ..Default::default()
         };
@@ -393,7 +333,7 @@ impl Sequencer {
             c.fork_m = s.fork_m;
         }
         f(&mut c);
-        self.command = c;
+        self.progress.command = c;
         self.pending = true;
     }
 
@@ -404,10 +344,11 @@ impl Sequencer {
             .map(|s| s.fork_m)
             .filter(|f| f.is_finite())
             .or(self
+                .progress
                 .command
                 .fork_m
                 .is_finite()
-                .then_some(self.command.fork_m));
+                .then_some(self.progress.command.fork_m));
         match fork {
             Some(h) => self.issue(now_ns, ActionMode::Fork, |c| c.fork_m = h),
             None => self.issue(now_ns, ActionMode::Idle, |_| {}),
@@ -417,7 +358,7 @@ impl Sequencer {
     /// The action status for the running command, if it has answered.
     fn status<'a>(&self, inp: &Inputs<'a>) -> Option<&'a ActionStatus> {
         inp.action
-            .filter(|s| s.command_seq == self.command.seq && !self.pending)
+            .filter(|s| s.command_seq == self.progress.command.seq && !self.pending)
     }
 
     pub fn tick(&mut self, inp: &Inputs) -> Output {
@@ -427,29 +368,29 @@ impl Sequencer {
         }
         self.on_operator(inp);
         if self.resuming
-            && let Some(plan) = inp.plan.filter(|p| p.revision == self.revision)
+            && let Some(plan) = inp.plan.filter(|p| p.revision == self.progress.revision)
         {
             self.resuming = false;
             self.plan = Some(*plan);
-            self.current = match self.extra.front() {
+            self.current = match self.progress.extra.front() {
                 Some(s) => Some(*s),
-                None => self.step_at(self.step_index),
+                None => self.step_at(self.progress.step_index),
             };
             self.step_started_ns = inp.now_ns;
-            if self.state != SeqState::Fault && self.current.is_some() {
+            if self.progress.state != SeqState::Fault && self.current.is_some() {
                 self.start_step(inp.now_ns, false, "resumed after a restart".into());
             }
         }
-        if let Some(plan) = inp.plan.filter(|p| p.revision != self.revision) {
+        if let Some(plan) = inp.plan.filter(|p| p.revision != self.progress.revision) {
             self.resuming = false;
             self.on_plan(plan, inp.now_ns);
         }
         if self.hold(inp) {
             // Fault or Paused: nothing moves.
-        } else if is_active(self.state) {
+        } else if is_active(self.progress.state) {
             self.run(inp);
         }
-        let command = std::mem::take(&mut self.pending).then_some(self.command);
+        let command = std::mem::take(&mut self.pending).then_some(self.progress.command);
         Output {
             command,
             transitions: std::mem::take(&mut self.emitted),
@@ -457,21 +398,21 @@ impl Sequencer {
     }
 
     fn on_operator(&mut self, inp: &Inputs) {
-        let Some(o) = inp.operator.filter(|o| o.seq != self.operator_seq) else {
+        let Some(o) = inp.operator.filter(|o| o.seq != self.progress.operator_seq) else {
             return;
         };
-        self.operator_seq = o.seq;
+        self.progress.operator_seq = o.seq;
         if o.reset {
             tracing::info!("operator: reset");
             self.reset_pressed = true;
         }
         if o.pause {
             tracing::info!("operator: pause");
-            self.paused_by_operator = true;
+            self.progress.paused_by_operator = true;
         }
         if o.resume {
             tracing::info!("operator: resume");
-            self.paused_by_operator = false;
+            self.progress.paused_by_operator = false;
         }
     }
 
@@ -491,19 +432,19 @@ impl Sequencer {
             }
             return;
         };
-        self.revision = plan.revision;
-        let held = matches!(self.state, SeqState::Fault | SeqState::Paused);
+        self.progress.revision = plan.revision;
+        let held = matches!(self.progress.state, SeqState::Fault | SeqState::Paused);
         match status {
             PlanStatus::Active => {
-                let same_task = plan.task_id == self.task_id;
+                let same_task = plan.task_id == self.progress.task_id;
                 self.plan = Some(*plan);
-                self.task_id = plan.task_id;
-                self.step_index = usize::from(plan.resume_step);
-                self.extra.clear();
-                self.waiting_replan = false;
+                self.progress.task_id = plan.task_id;
+                self.progress.step_index = usize::from(plan.resume_step);
+                self.progress.extra.clear();
+                self.progress.waiting_replan = false;
                 if !same_task {
-                    self.engage_attempts = 0;
-                    self.engage_goal = None;
+                    self.progress.engage_attempts = 0;
+                    self.progress.engage_goal = None;
                 }
                 let why = if same_task {
                     format!("plan revision {} (replanned)", plan.revision)
@@ -517,8 +458,8 @@ impl Sequencer {
                     )
                 };
                 if held {
-                    self.current = self.step_at(self.step_index);
-                    self.via_index = self.first_via();
+                    self.current = self.step_at(self.progress.step_index);
+                    self.progress.via_index = self.first_via();
                     self.reason = why;
                 } else {
                     self.start_step(now_ns, true, why);
@@ -527,7 +468,7 @@ impl Sequencer {
             status => {
                 self.plan = None;
                 self.current = None;
-                self.extra.clear();
+                self.progress.extra.clear();
                 let (next, why) = match status {
                     PlanStatus::Cancelled => (SeqState::Idle, "the task was cancelled".to_string()),
                     PlanStatus::Done => (SeqState::Done, "every task is done".to_string()),
@@ -563,11 +504,11 @@ impl Sequencer {
     /// fault or a pause) with what it had found out (via point, pallet pose).
     fn start_step(&mut self, now_ns: u64, fresh: bool, why: String) {
         if fresh {
-            self.current = match self.extra.front() {
+            self.current = match self.progress.extra.front() {
                 Some(s) => Some(*s),
-                None => self.step_at(self.step_index),
+                None => self.step_at(self.progress.step_index),
             };
-            self.via_index = self.first_via();
+            self.progress.via_index = self.first_via();
             self.reversing = false;
             self.path_end = None;
             self.step_started_ns = now_ns;
@@ -575,14 +516,17 @@ impl Sequencer {
                 .current
                 .is_some_and(|s| StepKind::try_from(s.kind) == Ok(StepKind::Engage))
             {
-                self.engage_goal = None;
+                self.progress.engage_goal = None;
             }
         }
         let Some(step) = self.current else {
-            self.tasks_completed += 1;
+            self.progress.tasks_completed += 1;
             self.plan = None;
             self.stand(now_ns);
-            self.go(SeqState::Idle, format!("task {} completed", self.task_id));
+            self.go(
+                SeqState::Idle,
+                format!("task {} completed", self.progress.task_id),
+            );
             return;
         };
         let Ok(kind) = StepKind::try_from(step.kind) else {
@@ -590,12 +534,12 @@ impl Sequencer {
             // deliberative layer's plans never carry one).
             let why = format!(
                 "step {}: kind byte {} names no kind",
-                self.step_index, step.kind
+                self.progress.step_index, step.kind
             );
             self.fail(now_ns, why);
             return;
         };
-        let label = format!("{why}; step {} {}", self.step_index, kind.label());
+        let label = format!("{why}; step {} {}", self.progress.step_index, kind.label());
         match kind {
             StepKind::Travel => {
                 if self.backing_out.is_none() || !fresh {
@@ -604,7 +548,7 @@ impl Sequencer {
                 }
                 self.go(SeqState::Planning, label);
             }
-            StepKind::Engage => match self.engage_goal {
+            StepKind::Engage => match self.progress.engage_goal {
                 Some((goal, fork)) => self.engage(now_ns, goal, fork, label),
                 None => {
                     self.samples.clear();
@@ -649,8 +593,8 @@ impl Sequencer {
     }
 
     fn next_step(&mut self, now_ns: u64, why: String) {
-        if self.extra.pop_front().is_none() {
-            self.step_index += 1;
+        if self.progress.extra.pop_front().is_none() {
+            self.progress.step_index += 1;
         }
         self.start_step(now_ns, true, why);
     }
@@ -669,12 +613,12 @@ impl Sequencer {
     }
 
     fn fail(&mut self, now_ns: u64, why: String) {
-        tracing::error!("task {}: {why}", self.task_id);
+        tracing::error!("task {}: {why}", self.progress.task_id);
         self.stand(now_ns);
         // Nothing to resume: a reset or a pause must not restart the step.
         self.current = None;
         self.plan = None;
-        self.extra.clear();
+        self.progress.extra.clear();
         self.go(SeqState::Failed, why);
     }
 
@@ -702,9 +646,9 @@ impl Sequencer {
         let stale_long = self
             .stale_since
             .is_some_and(|t| now.saturating_sub(t) >= STALE_HOLD_NS);
-        let was_active = is_active(self.state);
+        let was_active = is_active(self.progress.state);
         // Enter.
-        if safety && self.fault != Some(FaultCause::Safety) {
+        if safety && self.progress.fault != Some(FaultCause::Safety) {
             let what = match v {
                 Some(v) if v.estop => "e-stop pressed".to_string(),
                 Some(v) if v.bumpers != 0 => format!("bumper (status {:#04b})", v.bumpers),
@@ -712,20 +656,22 @@ impl Sequencer {
             };
             self.reset_pressed = false;
             self.enter_hold(now, SeqState::Fault, format!("{what}: held until reset"));
-            self.fault = Some(FaultCause::Safety);
+            self.progress.fault = Some(FaultCause::Safety);
         } else if tripped
-            && matches!(self.fault, None | Some(FaultCause::Stale))
-            && (was_active || self.state == SeqState::Paused || self.fault.is_some())
+            && matches!(self.progress.fault, None | Some(FaultCause::Stale))
+            && (was_active
+                || self.progress.state == SeqState::Paused
+                || self.progress.fault.is_some())
         {
             self.enter_hold(
                 now,
                 SeqState::Fault,
                 "PLC tripped: held until it is armed".into(),
             );
-            self.fault = Some(FaultCause::Trip);
+            self.progress.fault = Some(FaultCause::Trip);
         } else if stale_long
-            && self.fault.is_none()
-            && (was_active || self.state == SeqState::Paused)
+            && self.progress.fault.is_none()
+            && (was_active || self.progress.state == SeqState::Paused)
         {
             let what = shared::msg::stale_input::names(inp.stale);
             self.enter_hold(
@@ -733,10 +679,10 @@ impl Sequencer {
                 SeqState::Fault,
                 format!("stale input ({what}): held until fresh"),
             );
-            self.fault = Some(FaultCause::Stale);
+            self.progress.fault = Some(FaultCause::Stale);
         }
-        let pause = self.paused_by_operator || inp.safe_stop.is_some();
-        if self.fault.is_none() && pause && self.state != SeqState::Paused {
+        let pause = self.progress.paused_by_operator || inp.safe_stop.is_some();
+        if self.progress.fault.is_none() && pause && self.progress.state != SeqState::Paused {
             let why = match inp.safe_stop {
                 Some(r) => format!("safe stop: {r}"),
                 None => "paused by the operator".into(),
@@ -746,10 +692,10 @@ impl Sequencer {
             }
         }
         // Leave.
-        match (self.state, self.fault) {
+        match (self.progress.state, self.progress.fault) {
             (SeqState::Fault, Some(FaultCause::Safety)) if self.reset_pressed && armed => {
                 self.reset_pressed = false;
-                self.fault = None;
+                self.progress.fault = None;
                 if pause {
                     self.enter_hold(now, SeqState::Paused, "reset, and still paused".into());
                 } else {
@@ -757,7 +703,7 @@ impl Sequencer {
                 }
             }
             (SeqState::Fault, Some(FaultCause::Trip)) if armed && !tripped => {
-                self.fault = None;
+                self.progress.fault = None;
                 if pause {
                     self.enter_hold(now, SeqState::Paused, "armed, and still paused".into());
                 } else {
@@ -765,7 +711,7 @@ impl Sequencer {
                 }
             }
             (SeqState::Fault, Some(FaultCause::Stale)) if inp.stale == 0 => {
-                self.fault = None;
+                self.progress.fault = None;
                 if pause {
                     self.enter_hold(now, SeqState::Paused, "fresh, and still paused".into());
                 } else {
@@ -777,7 +723,7 @@ impl Sequencer {
             }
             _ => {}
         }
-        matches!(self.state, SeqState::Fault | SeqState::Paused)
+        matches!(self.progress.state, SeqState::Fault | SeqState::Paused)
     }
 
     fn enter_hold(&mut self, now_ns: u64, state: SeqState, why: String) {
@@ -802,14 +748,17 @@ impl Sequencer {
         };
         if now.saturating_sub(self.step_started_ns) as f64 * 1e-9 > self.p.step_timeout_s {
             let kind = StepKind::label_of(step.kind);
-            self.fail(now, format!("step {} ({kind}) timed out", self.step_index));
+            self.fail(
+                now,
+                format!("step {} ({kind}) timed out", self.progress.step_index),
+            );
             return;
         }
         let st = self.status(inp);
         if let Some(s) = st {
             self.distance_left_m = s.distance_m;
         }
-        match self.state {
+        match self.progress.state {
             SeqState::Planning
             | SeqState::PathTracking
             | SeqState::CollisionAvoidance
@@ -825,7 +774,7 @@ impl Sequencer {
             SeqState::Engaging | SeqState::Retreating | SeqState::Placing
                 if st.is_some_and(|s| s.reached) =>
             {
-                let what = self.state.label();
+                let what = self.progress.state.label();
                 self.next_step(now, format!("{what}: goal reached"));
             }
             SeqState::ForkUp | SeqState::ForkDown if st.is_some_and(|s| s.reached) => {
@@ -841,18 +790,18 @@ impl Sequencer {
         match (step.loaded_after, loaded) {
             (true, false) => {
                 // The tines missed the pockets: the load sensor sees nothing.
-                self.missed_engagements += 1;
-                let engage_index = self.step_index.saturating_sub(1);
+                self.progress.missed_engagements += 1;
+                let engage_index = self.progress.step_index.saturating_sub(1);
                 let is_engage = self
                     .step_at(engage_index)
                     .is_some_and(|s| StepKind::try_from(s.kind) == Ok(StepKind::Engage));
                 let approach = self.step_at(engage_index.saturating_sub(1));
-                if !is_engage || self.engage_attempts > self.p.engage_retries {
+                if !is_engage || self.progress.engage_attempts > self.p.engage_retries {
                     self.fail(
                         now,
                         format!(
                             "the fork carries nothing after {} engagement(s)",
-                            self.engage_attempts
+                            self.progress.engage_attempts
                         ),
                     );
                     return;
@@ -870,9 +819,9 @@ impl Sequencer {
                     loaded_after: false,
                     ..Default::default()
                 };
-                self.extra = VecDeque::from([lower, back]);
-                self.step_index = engage_index;
-                self.engage_goal = None;
+                self.progress.extra = VecDeque::from([lower, back]);
+                self.progress.step_index = engage_index;
+                self.progress.engage_goal = None;
                 tracing::warn!("missed engagement: backing out to measure again");
                 self.start_step(now, true, "missed engagement: no load on the fork".into());
             }
@@ -880,7 +829,7 @@ impl Sequencer {
                 self.fail(now, "the load did not come off the fork".into());
             }
             _ => {
-                let what = self.state.label();
+                let what = self.progress.state.label();
                 self.next_step(now, format!("{what}: fork at {:.3} m", step.fork_m));
             }
         }
@@ -924,8 +873,8 @@ impl Sequencer {
             let face = Pose2::new(x, y, wrap(s.atan2(c)));
             let goal = face.compose(-(self.geometry.front_m + self.p.engage_gap_m), 0.0, 0.0);
             let fork = z + self.p.engage_height_m;
-            self.engage_goal = Some((goal, fork));
-            self.engage_attempts += 1;
+            self.progress.engage_goal = Some((goal, fork));
+            self.progress.engage_attempts += 1;
             let why = format!(
                 "pallet at ({:.3}, {:.3}, {:.1} deg, z {:.3}) from {} frames",
                 face.x,
@@ -961,7 +910,7 @@ impl Sequencer {
     /// is to travel forward.
     fn behind(&self, step: &PlanStep) -> Option<f64> {
         let pose = self.last_pose?;
-        let (x, y) = Self::via(step, self.via_index);
+        let (x, y) = Self::via(step, self.progress.via_index);
         let heading = (y - pose.y).atan2(x - pose.x);
         let far = (x - pose.x).hypot(y - pose.y) > NEAR_M;
         (step.direction == direction::FORWARD
@@ -998,7 +947,7 @@ impl Sequencer {
         let Some(pose) = self.last_pose else {
             return;
         };
-        let (x, y) = Self::via(step, self.via_index);
+        let (x, y) = Self::via(step, self.progress.via_index);
         let d = (x - pose.x).hypot(y - pose.y);
         self.reverse_short = d > REVERSE_MAX_M;
         let (x, y) = if self.reverse_short {
@@ -1007,7 +956,7 @@ impl Sequencer {
         } else {
             (x, y)
         };
-        self.path_base = self.via_index;
+        self.path_base = self.progress.via_index;
         self.reversing = true;
         self.path_end = None;
         // No speed limit of its own: the action process drives a reversed
@@ -1027,7 +976,7 @@ impl Sequencer {
             SeqState::PathTracking,
             format!(
                 "no room to turn: reversing {how} via point {}",
-                self.via_index
+                self.progress.via_index
             ),
         );
     }
@@ -1044,7 +993,7 @@ impl Sequencer {
         let Some(pose) = self.last_pose else {
             return;
         };
-        let base = self.via_index.min(Self::last_via(step));
+        let base = self.progress.via_index.min(Self::last_via(step));
         self.path_base = base;
         let mut n = (Self::via_count(step) - base).min(MAX_VIA_POINTS - 1);
         self.path_end = None;
@@ -1095,8 +1044,8 @@ impl Sequencer {
     }
 
     fn avoid_to_next(&mut self, now_ns: u64, step: &PlanStep) {
-        let (x, y) = Self::via(step, self.via_index);
-        let from = Self::via(step, self.via_index.saturating_sub(1));
+        let (x, y) = Self::via(step, self.progress.via_index);
+        let from = Self::via(step, self.progress.via_index.saturating_sub(1));
         let heading = (y - from.1).atan2(x - from.0);
         self.issue(now_ns, ActionMode::Avoid, |c| {
             (c.goal_x_m, c.goal_y_m, c.goal_theta_rad) = (x, y, heading);
@@ -1111,7 +1060,7 @@ impl Sequencer {
             ob,
             ..Default::default()
         };
-        match self.state {
+        match self.progress.state {
             SeqState::Planning => {
                 if let Some(since) = self.backing_out {
                     let done = st.is_some_and(|s| s.reached)
@@ -1121,7 +1070,7 @@ impl Sequencer {
                     }
                     self.backing_out = None;
                 }
-                if self.waiting_replan || self.last_pose.is_none() {
+                if self.progress.waiting_replan || self.last_pose.is_none() {
                     return;
                 }
             }
@@ -1136,12 +1085,15 @@ impl Sequencer {
                 }
                 if s.fvp {
                     self.reversing = false;
-                    e.fvp = self.via_index >= last;
+                    e.fvp = self.progress.via_index >= last;
                     e.vp = !e.fvp;
                     if e.vp {
-                        self.via_index += 1;
+                        self.progress.via_index += 1;
                         self.events = e;
-                        let cause = format!("VP 1 (reversed to via point {})", self.via_index - 1);
+                        let cause = format!(
+                            "VP 1 (reversed to via point {})",
+                            self.progress.via_index - 1
+                        );
                         self.follow(now, step, cause);
                         return;
                     }
@@ -1149,8 +1101,8 @@ impl Sequencer {
             }
             SeqState::PathTracking if self.path_end.is_some() && st.is_some_and(|s| s.fvp) => {
                 // The path stopped at a corner that turns behind: VP.
-                let end = self.path_end.take().unwrap_or(self.via_index);
-                self.via_index = (end + 1).min(last);
+                let end = self.path_end.take().unwrap_or(self.progress.via_index);
+                self.progress.via_index = (end + 1).min(last);
                 e.vp = true;
                 self.events = e;
                 let cause = format!("VP 1 (stopped at via point {end}: the way on turns behind)");
@@ -1162,22 +1114,22 @@ impl Sequencer {
                 // reach ahead. Turn on the spot to the next via point (past
                 // one it stands on); at the last, configuration control.
                 let Some(pose) = self.last_pose else { return };
-                let (x, y) = Self::via(step, self.via_index);
+                let (x, y) = Self::via(step, self.progress.via_index);
                 let near = (x - pose.x).hypot(y - pose.y) <= NEAR_M;
-                if near && self.via_index >= last {
+                if near && self.progress.via_index >= last {
                     e.fvp = true;
                 } else {
                     if near {
-                        self.via_index += 1;
+                        self.progress.via_index += 1;
                     }
-                    let (x, y) = Self::via(step, self.via_index);
+                    let (x, y) = Self::via(step, self.progress.via_index);
                     let heading = (y - pose.y).atan2(x - pose.x);
                     self.issue(now, ActionMode::Turn, |c| c.goal_theta_rad = heading);
                     self.go(
                         SeqState::Turning,
                         format!(
                             "path tracking made no progress: turning to via point {}",
-                            self.via_index
+                            self.progress.via_index
                         ),
                     );
                     return;
@@ -1186,15 +1138,15 @@ impl Sequencer {
             SeqState::PathTracking => {
                 let Some(s) = st else { return };
                 let next = (self.path_base + usize::from(s.next_via)).saturating_sub(1);
-                e.vp = next > self.via_index;
+                e.vp = next > self.progress.via_index;
                 if e.vp {
-                    self.via_index = next.min(last);
+                    self.progress.via_index = next.min(last);
                 }
                 e.fvp = s.fvp;
             }
             SeqState::CollisionAvoidance => {
                 let reached = st.is_some_and(|s| s.vp);
-                e.fvp = reached && self.via_index >= last;
+                e.fvp = reached && self.progress.via_index >= last;
                 e.vp = reached && !e.fvp;
                 // TO: the timer ran out, or the action has found no way
                 // round (or its descent stalled) for blocked_hold_s: what
@@ -1217,7 +1169,7 @@ impl Sequencer {
             _ => return,
         }
         self.events = e;
-        let from = self.state;
+        let from = self.progress.state;
         let Some(f7) = fig7(from) else { return };
         let (next, fx) = fsm::step(f7, e);
         let next = from_fig7(next);
@@ -1231,13 +1183,13 @@ impl Sequencer {
         match next {
             SeqState::PathTracking if from != SeqState::PathTracking => {
                 if from == SeqState::CollisionAvoidance && fx.next_via_point {
-                    self.via_index = (self.via_index + 1).min(last);
+                    self.progress.via_index = (self.progress.via_index + 1).min(last);
                 }
                 self.follow(now, step, cause);
             }
             SeqState::CollisionAvoidance => {
                 if from == SeqState::CollisionAvoidance && fx.next_via_point {
-                    self.via_index = (self.via_index + 1).min(last);
+                    self.progress.via_index = (self.progress.via_index + 1).min(last);
                 }
                 if from != next || fx.next_via_point {
                     self.avoid_to_next(now, step);
@@ -1260,9 +1212,12 @@ impl Sequencer {
             }
             SeqState::Planning if fx.replan => {
                 let node = |i: usize| step.via_node[i.min(MAX_VIA_POINTS - 1)];
-                self.failed = (node(self.via_index.saturating_sub(1)), node(self.via_index));
-                self.replan_requests += 1;
-                self.waiting_replan = true;
+                self.progress.failed = (
+                    node(self.progress.via_index.saturating_sub(1)),
+                    node(self.progress.via_index),
+                );
+                self.progress.replan_requests += 1;
+                self.progress.waiting_replan = true;
                 match self.last_pose.filter(|_| self.p.backout_m > 0.0) {
                     Some(pose) => {
                         let back = pose.compose(-self.p.backout_m, 0.0, 0.0);
@@ -1284,9 +1239,9 @@ impl Sequencer {
             }
             _ => {
                 if let (SeqState::PathTracking, Some(pose)) = (next, self.last_pose) {
-                    let (x, y) = Self::via(step, self.via_index);
+                    let (x, y) = Self::via(step, self.progress.via_index);
                     let mut d = (x - pose.x).hypot(y - pose.y);
-                    for i in self.via_index..last {
+                    for i in self.progress.via_index..last {
                         let (a, b) = (Self::via(step, i), Self::via(step, i + 1));
                         d += (b.0 - a.0).hypot(b.1 - a.1);
                     }
@@ -1301,24 +1256,24 @@ impl Sequencer {
         let mut m = SequencerState {
             stamp_ns: now_ns,
             seq,
-            transitions: self.transitions,
-            state: self.state as u8,
+            transitions: self.progress.transitions,
+            state: self.progress.state as u8,
             previous: self.previous as u8,
             fvp: self.events.fvp,
             vp: self.events.vp,
             to: self.events.to,
             ob: self.events.ob,
-            task_id: self.task_id,
-            plan_revision: self.revision,
-            step_index: self.step_index.min(255) as u8,
+            task_id: self.progress.task_id,
+            plan_revision: self.progress.revision,
+            step_index: self.progress.step_index.min(255) as u8,
             step_kind: self.current.map_or(0, |s| s.kind),
-            via_index: self.via_index as u16,
-            replan_requests: self.replan_requests,
-            failed_from: self.failed.0,
-            failed_to: self.failed.1,
-            tasks_completed: self.tasks_completed,
-            engage_attempts: self.engage_attempts,
-            missed_engagements: self.missed_engagements,
+            via_index: self.progress.via_index as u16,
+            replan_requests: self.progress.replan_requests,
+            failed_from: self.progress.failed.0,
+            failed_to: self.progress.failed.1,
+            tasks_completed: self.progress.tasks_completed,
+            engage_attempts: self.progress.engage_attempts,
+            missed_engagements: self.progress.missed_engagements,
             distance_left_m: self.distance_left_m,
             ..Default::default()
         };
@@ -1515,7 +1470,7 @@ mod tests {
         assert_eq!((r.cmd.via_x_m[0], r.cmd.via_x_m[1]), (1.0, 5.0));
         // VP: the tracker is past a (its next point is b, polyline index 2).
         r.answer(|s| s.next_via = 2);
-        assert_eq!(r.sq.via_index, 2);
+        assert_eq!(r.sq.progress.via_index, 2);
         assert_eq!(r.sq.state(), SeqState::PathTracking);
         // OB: collision avoidance to the next via point, b.
         r.answer(|s| {
@@ -1981,7 +1936,7 @@ mod tests {
         assert_eq!(r.sq.state(), SeqState::Engaging);
         let goal = (r.cmd.goal_x_m, r.cmd.goal_y_m);
         // SIGKILL: a new process with the checkpoint, the same plan revision.
-        let saved = r.sq.resume_point();
+        let saved = r.sq.progress().clone();
         let mut fresh = seq();
         fresh.resume_from(&saved);
         r.sq = fresh;
@@ -1994,7 +1949,7 @@ mod tests {
             "the measured goal, not a new one"
         );
         assert!(
-            r.cmd.seq > saved.command_seq,
+            r.cmd.seq > saved.command.seq,
             "a command the action has not seen"
         );
         // It goes on: engaged, lifted with the load, done (not started over).

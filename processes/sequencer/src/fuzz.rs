@@ -5,7 +5,7 @@
 //! publishes passes the checks its readers apply; any checkpoint bytes
 //! either are refused or resume a sequencer that behaves so too.
 
-use crate::core::{Geometry, Inputs, Resume, Sequencer};
+use crate::core::{Geometry, Inputs, Progress, Sequencer};
 use arbitrary::{Result, Unstructured};
 use shared::config::MissionParams;
 use shared::fuzz as any;
@@ -28,7 +28,7 @@ fn sequencer() -> Sequencer {
 
 /// Run `s` through up to 60 ticks of arbitrary valid inputs; every output
 /// is checked. Returns its last checkpoint.
-fn drive(u: &mut Unstructured, s: &mut Sequencer, revision: u32) -> Result<Resume> {
+fn drive(u: &mut Unstructured, s: &mut Sequencer, revision: u32) -> Result<Progress> {
     let mut now = 1_000_000_000u64;
     let mut revision = revision;
     let (mut plan, mut action, mut vehicle, mut pallet, mut op) = (None, None, None, None, None);
@@ -88,7 +88,7 @@ fn drive(u: &mut Unstructured, s: &mut Sequencer, revision: u32) -> Result<Resum
         m.check()
             .unwrap_or_else(|e| panic!("sequencer/state refused ({e}): {m:?}"));
     }
-    let r = s.resume_point();
+    let r = s.progress().clone();
     if let Err(e) = shared::checkpoint::Consistent::check(&r) {
         panic!("the sequencer's own checkpoint is refused on restart ({e}): {r:?}");
     }
@@ -104,7 +104,7 @@ pub fn inputs(u: &mut Unstructured) -> Result<()> {
 /// refused, or a sequencer resumed from them behaves as above.
 pub fn checkpoint(u: &mut Unstructured) -> Result<()> {
     let bytes = shared::fuzz::checkpoint_bytes(u, 300, |u| drive(u, &mut sequencer(), 0))?;
-    if let Ok(r) = shared::checkpoint::decode::<Resume>(&bytes) {
+    if let Ok(r) = shared::checkpoint::decode::<Progress>(&bytes) {
         let mut s = sequencer();
         s.resume_from(&r);
         drive(u, &mut s, r.revision)?;

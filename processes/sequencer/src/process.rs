@@ -12,7 +12,7 @@
 //! here: one past its deadline is a stale input, which the sequencer holds
 //! in Fault until every input is fresh again.
 
-use crate::core::{Geometry, Inputs, Resume, Sequencer};
+use crate::core::{Geometry, Inputs, Progress, Sequencer};
 use anyhow::Result;
 use shared::checkpoint::Checkpoint;
 use shared::clock::age_ns;
@@ -91,13 +91,13 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
         },
     );
     let mut checkpoint = Checkpoint::new(&cfg.mission.state_dir, domain, "sequencer");
-    match checkpoint.load::<Resume>() {
+    match checkpoint.load::<Progress>() {
         Some(r) => {
             tracing::info!(
                 "resuming task {} at step {} ({}) from {}",
                 r.task_id,
                 r.step_index,
-                shared::msg::SeqState::label_of(r.state),
+                r.state.label(),
                 checkpoint.path().display()
             );
             core.resume_from(&r);
@@ -173,7 +173,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
                 }
             }
         }
-        if let Err(e) = checkpoint.save(&core.resume_point()) {
+        if let Err(e) = checkpoint.save(core.progress()) {
             tracing::warn!("checkpoint {}: {e}", checkpoint.path().display());
         }
         let periodic = now.saturating_sub(last_state_ns) >= STATE_EVERY_NS;

@@ -36,6 +36,7 @@ impl<E: std::fmt::Debug> std::error::Error for Unknown<E> {}
 
 /// Declares a `#[repr(u8)]` enum with its byte and label per value, and
 /// writes `TryFrom<u8>` (unknown byte: [`Unknown`]), `From<Enum> for u8`,
+/// serde as the byte (an unknown one is a decoding error),
 /// `ALL` (every value in declaration order), `label()` and `label_of(byte)`
 /// (a display label for a byte, "?" for an unknown one).
 macro_rules! byte_enum {
@@ -70,6 +71,21 @@ macro_rules! byte_enum {
         impl From<$name> for u8 {
             fn from(v: $name) -> u8 {
                 v as u8
+            }
+        }
+
+        // As its byte, and decoded like a payload's: a byte that names no
+        // value is an error (a checkpoint that holds one is refused).
+        impl serde::Serialize for $name {
+            fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                s.serialize_u8(*self as u8)
+            }
+        }
+
+        impl<'de> serde::Deserialize<'de> for $name {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                let byte = <u8 as serde::Deserialize>::deserialize(d)?;
+                Self::try_from(byte).map_err(serde::de::Error::custom)
             }
         }
 

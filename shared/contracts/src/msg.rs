@@ -656,7 +656,7 @@ pub const NOT_A_NODE: u16 = u16::MAX;
 
 byte_enum! {
     /// The paper's series of actions for one pallet move.
-    #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
     pub enum StepKind {
         None = 0 => "none",
         /// Travel through via points (path tracking / collision avoidance, Figure 7)
@@ -675,8 +675,8 @@ byte_enum! {
     }
 }
 
-/// One step of a plan.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+/// One step of a plan (serde for the sequencer's checkpoint).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("forkmesh::PlanStep")]
 #[repr(C)]
 pub struct PlanStep {
@@ -728,7 +728,7 @@ impl Default for PlanStep {
 
 byte_enum! {
     /// What a plan is.
-    #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
     pub enum PlanStatus {
         /// No task yet.
         Idle = 0 => "idle",
