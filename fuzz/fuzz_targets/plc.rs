@@ -1,8 +1,8 @@
-//! shared::fuzz::plc under libFuzzer (the property's doc says what it checks).
+//! codecs::fuzz::plc under libFuzzer (the property's doc says what it checks).
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
-    let _ = shared::fuzz::plc(&mut arbitrary::Unstructured::new(data));
+    let _ = codecs::fuzz::plc(&mut arbitrary::Unstructured::new(data));
 });

@@ -1,5 +1,6 @@
-//! Properties for fuzzing the boundaries: the three device codecs, the
-//! configuration and file loaders, and the checks of shared-memory payloads.
+//! Properties for fuzzing the boundaries: the configuration and file
+//! loaders and the checks of shared-memory payloads (the device codecs' own
+//! are `codecs::fuzz`).
 //! Each takes arbitrary input and panics only when a property is broken.
 //! `cargo test` runs them with arbtest for a time budget (stable); the
 //! cargo-fuzz targets in `fuzz/` run the same functions for as long as one
@@ -12,11 +13,6 @@ use crate::validate::{Validate, from_bytes};
 use arbitrary::{Result, Unstructured};
 use std::mem::size_of;
 use std::path::Path;
-
-#[cfg(feature = "devices")]
-mod devices;
-#[cfg(feature = "devices")]
-pub use devices::{nav200, plc, scip};
 
 pub(crate) fn junk(u: &mut Unstructured, max: usize) -> Result<Vec<u8>> {
     let n = u.int_in_range(0..=max.min(u.len()))?;
@@ -689,24 +685,6 @@ mod tests {
     use super::*;
 
     // Budgets: the whole set runs in a few seconds of a debug build.
-    #[cfg(feature = "devices")]
-    #[test]
-    fn scip_codec_properties() {
-        run_for("scip", 1500, scip);
-    }
-
-    #[cfg(feature = "devices")]
-    #[test]
-    fn nav200_codec_properties() {
-        run_for("nav200", 1500, nav200);
-    }
-
-    #[cfg(feature = "devices")]
-    #[test]
-    fn plc_codec_properties() {
-        run_for("plc", 1500, plc);
-    }
-
     #[test]
     fn config_loader_properties() {
         run_for("config", 3000, config);

@@ -1,10 +1,10 @@
 //! Layer: all. What two or more forkmesh processes share: the contracts
 //! (message types and their topics, from the contracts crate, re-exported as
 //! [`msg`] and [`topics`]), configuration, the monotonic clock, the ports,
-//! geometry and the vehicle model. The device protocol codecs and the serial
-//! line (feature `devices`), latency statistics (`stats`), the log files
-//! (`logging`) and the SVG pictures (`plot`) are compiled only by the crates
-//! that turn them on.
+//! geometry and the vehicle model. The serial line (feature `devices`),
+//! latency statistics (`stats`), the log files (`logging`) and the SVG
+//! pictures (`plot`) are compiled only by the crates that turn them on; the
+//! device codecs are a crate of their own (shared/codecs).
 
 pub use contracts::{msg, topics};
 
@@ -24,8 +24,6 @@ pub mod model;
 #[cfg(feature = "plot")]
 pub mod plot;
 pub mod procfs;
-#[cfg(feature = "devices")]
-pub mod protocol;
 pub mod rt;
 #[cfg(feature = "devices")]
 pub mod serial;

@@ -84,15 +84,17 @@ fn cargo_tree(package: &str, more: &[&str]) -> Vec<String> {
 }
 
 /// Issue 13: the sequencer and the deliberative layer (and the other
-/// processes that talk to no device) compile neither the device codecs'
-/// crates (serialport, rmodbus), nor the latency statistics (hdrhistogram),
-/// nor the log files' subscriber: shared's features `devices`, `stats` and
-/// `logging` are off for them. A driver, which turns `devices` on, shows
-/// that the check sees these crates where they are.
+/// processes that talk to no device) compile neither the serial line nor a
+/// device codec (serialport, rmodbus), nor the latency statistics
+/// (hdrhistogram), nor the log files' subscriber: shared's features
+/// `devices`, `stats` and `logging` are off for them, and they do not take
+/// forkmesh-codecs. A driver shows that the check sees these crates where
+/// they are.
 #[test]
 fn processes_that_talk_to_no_device_compile_no_device_codec() {
-    const NOT_FOR_THEM: [&str; 4] = [
+    const NOT_FOR_THEM: [&str; 5] = [
         "serialport",
+        "forkmesh-codecs",
         "rmodbus",
         "hdrhistogram",
         "tracing-subscriber",
@@ -112,13 +114,30 @@ fn processes_that_talk_to_no_device_compile_no_device_codec() {
             .collect();
         assert!(found.is_empty(), "{package} compiles {found:?}");
     }
+    // A driver compiles the serial line and its own device's codec: the
+    // laser's no Modbus.
     let lrf = cargo_tree("forkmesh-lrf", &[]);
-    for c in ["serialport", "rmodbus", "hdrhistogram"] {
+    for c in ["serialport", "forkmesh-codecs", "hdrhistogram"] {
         assert!(
             lrf.iter().any(|d| d == c),
             "forkmesh-lrf: no {c} in {lrf:?}"
         );
     }
+    assert!(!lrf.iter().any(|d| d == "rmodbus"), "{lrf:?}");
+    let bridge = cargo_tree("forkmesh-plc-bridge", &[]);
+    assert!(bridge.iter().any(|d| d == "rmodbus"), "{bridge:?}");
+    // The codecs are bytes in, values out: no iceoryx2, no serial line.
+    let codecs = cargo_tree("forkmesh-codecs", &["--depth", "1", "--all-features"]);
+    assert_eq!(
+        codecs,
+        [
+            "forkmesh-codecs",
+            "arbitrary",
+            "forkmesh-contracts",
+            "rmodbus",
+            "thiserror"
+        ]
+    );
     // The contracts crate depends on iceoryx2 and serde only (and serde's
     // helper for the scan's 682 ranges).
     let direct = cargo_tree("forkmesh-contracts", &["--depth", "1"]);

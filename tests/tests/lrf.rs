@@ -1,10 +1,10 @@
 //! The URG-04LX driver against the simulator's emulator: real processes, a real
 //! pseudo-terminal, real iceoryx2.
 
+use codecs::scip;
 use harness::TestMesh;
 use shared::geometry::{Pose2, ray_segment};
 use shared::map::Map;
-use shared::protocol::scip;
 use shared::topics;
 use std::time::Duration;
 

@@ -113,8 +113,7 @@ pub fn watch(args: WatchArgs) -> Result<()> {
                 )
             });
             let s = scan.last.map_or("-".into(), |s| {
-                let front = s.ranges_mm[(shared::protocol::scip::FRONT_STEP - s.first_step.max(1))
-                    as usize
+                let front = s.ranges_mm[(codecs::scip::FRONT_STEP - s.first_step.max(1)) as usize
                     % shared::msg::SCAN_STEPS];
                 format!(
                     "t {} ms, front {} mm, status {:04x}, flags {:x}, dropped {}",

@@ -527,7 +527,7 @@ fn end_to_end(
     });
     let cfg = shared::config::VehicleConfig::load_default()?;
     // The bridge's set-point write: one fc 16 request.
-    let write_bytes = shared::protocol::plc::write_holdings_request(&Default::default()).len();
+    let write_bytes = codecs::plc::write_holdings_request(&Default::default()).len();
     let wire = shared::serial::PortSpec::from_config(&cfg.serial.plc).wire_time(write_bytes);
     Ok(EndToEnd {
         chains: total.hist.len(),

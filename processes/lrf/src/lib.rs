@@ -5,12 +5,12 @@
 //! statuses: it counts, reports on the topic, re-initialises and keeps trying.
 
 use anyhow::{Context, Result, anyhow, bail};
+use codecs::scip::{
+    self, Command, Continuous, Encoding, Reply, ReplyParser, Request, ScanRequest, status,
+};
 use shared::config::VehicleConfig;
 use shared::ipc::{Domain, Mesh, Publish, Running};
 use shared::msg::{SCAN_STEPS, Scan, scan_flags};
-use shared::protocol::scip::{
-    self, Command, Continuous, Encoding, Reply, ReplyParser, Request, ScanRequest, status,
-};
 use shared::serial::{Line, Port, PortSpec};
 use shared::topics;
 use std::time::{Duration, Instant};
@@ -346,9 +346,9 @@ fn scan_of(r: &Reply, stamp_ns: u64, c: &mut Counters) -> Result<Scan> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use codecs::scip::CommandParser;
     use serialport::Parity;
     use shared::ipc::Deadline;
-    use shared::protocol::scip::CommandParser;
     use shared::serial::memory::{self, DeviceEnd, MemoryPort};
     use std::cell::RefCell;
     use std::path::Path;

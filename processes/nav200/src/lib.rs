@@ -6,11 +6,11 @@
 //! and error answers are counted, reported and recovered from.
 
 use anyhow::{Result, bail};
+use codecs::nav200::{Position, Reply, Request, TelegramParser};
 use shared::config::{Mount, VehicleConfig};
 use shared::geometry::{Pose2, wrap};
 use shared::ipc::{Domain, Mesh, Publish, Running};
 use shared::msg::Pose;
-use shared::protocol::nav200::{Position, Reply, Request, TelegramParser};
 use shared::serial::{Line, Port, PortSpec};
 use shared::topics;
 use std::time::{Duration, Instant};
@@ -266,9 +266,9 @@ impl Driver {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use codecs::nav200::{ErrorCode, Position, Reply};
     use serialport::Parity;
     use shared::ipc::Deadline;
-    use shared::protocol::nav200::{ErrorCode, Position, Reply};
     use shared::serial::memory::{self, DeviceEnd, MemoryPort};
     use std::cell::RefCell;
     use std::path::Path;

@@ -13,9 +13,9 @@
 
 use crate::arming::Arming;
 use crate::guard::{self, Guard};
+use codecs::plc::{self, Holding, Inputs, control, status};
 use shared::config::VehicleConfig;
 use shared::msg::{MotorCommand, SupervisorStatus, VehicleState};
-use shared::protocol::plc::{self, Holding, Inputs, control, status};
 use std::collections::VecDeque;
 
 /// Samples in the speed window (5 cycles: 100 ms at 50 Hz).

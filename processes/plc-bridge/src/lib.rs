@@ -14,11 +14,11 @@ pub mod guard;
 
 use crate::core::{BridgeCore, Cycle};
 use anyhow::{Result, bail};
+use codecs::plc::{self, FrameCollector, Holding, Inputs};
 use shared::clock::now_ns;
 use shared::config::VehicleConfig;
 use shared::ipc::{Domain, Mesh, Poll, Pub, Sub};
 use shared::msg::{MotorCommand, SupervisorStatus, VehicleState};
-use shared::protocol::plc::{self, FrameCollector, Holding, Inputs};
 use shared::serial::{Line, PortSpec};
 use shared::topics;
 use std::time::{Duration, Instant};

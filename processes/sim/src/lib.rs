@@ -15,6 +15,7 @@ pub mod pty;
 pub mod world;
 
 use anyhow::{Context, Result};
+use codecs::plc::{Inputs, PlcRegisters, cdeg_from_rad, mm_from_m};
 use events::{Change, Events, What};
 use pallet::{Fork, Happened, Pallets, Truck};
 use plc::{PlcLogic, PlcOutput};
@@ -24,7 +25,6 @@ use shared::ipc::{Domain, Mesh};
 use shared::map::Map;
 use shared::model::{ModelParams, PlantState, Setpoints, Vehicle};
 use shared::msg::SimTruth;
-use shared::protocol::plc::{Inputs, PlcRegisters, cdeg_from_rad, mm_from_m};
 use shared::topics;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};

@@ -16,7 +16,7 @@
 use shared::model::Setpoints;
 use shared::msg::plc_status;
 
-use shared::protocol::plc::{Holding, control};
+use codecs::plc::{Holding, control};
 
 /// Below this the encoder says the truck stands.
 pub const STANDSTILL_MPS: f64 = 0.01;

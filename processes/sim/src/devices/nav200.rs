@@ -7,12 +7,12 @@
 
 use super::Line;
 use crate::{Sim, pose_of};
+use codecs::nav200::{self, ErrorCode, Position, Reply, Request, TelegramParser};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
 use shared::config::FaultKind;
 use shared::geometry::Pose2;
-use shared::protocol::nav200::{self, ErrorCode, Position, Reply, Request, TelegramParser};
 use std::sync::Arc;
 
 /// The NAV200 sees reflectors up to this distance.

@@ -5,8 +5,8 @@
 
 use super::Line;
 use crate::Sim;
+use codecs::plc::{FrameCollector, crc16, handle_request};
 use shared::config::FaultKind;
-use shared::protocol::plc::{FrameCollector, crc16, handle_request};
 use std::sync::Arc;
 
 pub fn serve(sim: Arc<Sim>, mut line: Line) {

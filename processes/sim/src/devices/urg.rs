@@ -11,11 +11,11 @@
 
 use super::Line;
 use crate::{Sim, pose_of};
+use codecs::scip::{self, Command, CommandParser, Reply, Request, ScanRequest, status};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
 use shared::config::FaultKind;
-use shared::protocol::scip::{self, Command, CommandParser, Reply, Request, ScanRequest, status};
 use std::sync::Arc;
 
 const SCAN_PERIOD_S: f64 = 0.1;
@@ -264,7 +264,7 @@ fn select(sr: &ScanRequest, full: &[u16]) -> Vec<u16> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::protocol::scip::Encoding;
+    use codecs::scip::Encoding;
 
     #[test]
     fn clusters_take_the_minimum_and_errors_lose() {

@@ -1,9 +1,16 @@
-//! Device protocol codecs: pure functions and incremental parsers for the three serial
-//! devices. No I/O, no clocks, no threads: the drivers (client side) and the simulator's
-//! device emulators (device side) feed them bytes and get values back.
+//! Layer: resource (and the simulator). Device protocol codecs: pure
+//! functions and incremental parsers for the three serial devices. No I/O,
+//! no clocks, no threads: the drivers (client side) and the simulator's
+//! device emulators (device side) feed them bytes and get values back. The
+//! serial line they are fed from is `shared::serial` (feature `devices`).
 
+#[cfg(feature = "fuzzing")]
+pub mod fuzz;
+#[cfg(feature = "nav200")]
 pub mod nav200;
+#[cfg(feature = "plc")]
 pub mod plc;
+#[cfg(feature = "scip")]
 pub mod scip;
 
 /// A tiny deterministic generator for the codecs' fuzz tests (no dev-dependency needed).

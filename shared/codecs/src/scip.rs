@@ -939,7 +939,7 @@ pub fn state_info(laser_on: bool, time_ms: u32) -> Vec<(String, String)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::TestRng;
+    use crate::TestRng;
 
     fn enc(v: u32, n: usize) -> Vec<u8> {
         let mut out = vec![];

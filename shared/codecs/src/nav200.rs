@@ -489,7 +489,7 @@ impl Reply {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::TestRng;
+    use crate::TestRng;
 
     fn all(parser: &mut TelegramParser, bytes: &[u8]) -> Vec<Telegram> {
         parser.push(bytes);

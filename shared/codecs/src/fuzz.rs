@@ -1,9 +1,16 @@
-//! The device codecs' properties (feature `devices`): SCIP 2.0, NAV200 and
-//! Modbus RTU, each fed arbitrary bytes in arbitrary chunkings.
+//! The codecs' properties (feature `fuzzing`): SCIP 2.0, NAV200 and Modbus
+//! RTU, each fed arbitrary bytes in arbitrary chunkings. `cargo test` runs
+//! them with arbtest for a few seconds; the cargo-fuzz targets in fuzz/ run
+//! them for as long as one likes (docs/validation.md).
 
-use super::junk;
-use crate::protocol::{nav200, plc, scip};
+use crate::{nav200, plc, scip};
 use arbitrary::{Result, Unstructured};
+
+/// Up to `max` arbitrary bytes.
+fn junk(u: &mut Unstructured, max: usize) -> Result<Vec<u8>> {
+    let n = u.int_in_range(0..=max.min(u.len()))?;
+    Ok(u.bytes(n)?.to_vec())
+}
 
 /// Split `bytes` into chunks of arbitrary sizes (a serial line's reads).
 fn chunks<'a>(u: &mut Unstructured, bytes: &'a [u8]) -> Result<Vec<&'a [u8]>> {
@@ -290,4 +297,26 @@ pub fn plc(u: &mut Unstructured) -> Result<()> {
     let r = exchange(read_holdings_request(), u)?;
     assert_eq!(parse_read_holdings_response(&r), Ok(h));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::fuzz::run_for;
+
+    // Budgets: the three run in a few seconds of a debug build.
+    #[test]
+    fn scip_codec_properties() {
+        run_for("scip", 1500, scip);
+    }
+
+    #[test]
+    fn nav200_codec_properties() {
+        run_for("nav200", 1500, nav200);
+    }
+
+    #[test]
+    fn plc_codec_properties() {
+        run_for("plc", 1500, plc);
+    }
 }

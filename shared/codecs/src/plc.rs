@@ -43,7 +43,7 @@ pub mod control {
 }
 
 /// Bits of the status word (input register 4); one home, shared with the bus message.
-pub use crate::msg::plc_status as status;
+pub use contracts::msg::plc_status as status;
 
 /// CRC-16/MODBUS (poly 0xA001 reflected, init 0xFFFF); sent low byte first.
 pub fn crc16(bytes: &[u8]) -> u16 {
@@ -474,7 +474,7 @@ pub fn handle_request(regs: &mut PlcRegisters, frame: &[u8]) -> Option<Vec<u8>> 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::TestRng;
+    use crate::TestRng;
 
     fn with_crc(body: &[u8]) -> Vec<u8> {
         let mut f = body.to_vec();
