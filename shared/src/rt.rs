@@ -16,9 +16,7 @@
 
 use std::io;
 
-/// The highest priority mesh.toml may give: 99 is the kernel's own
-/// (watchdog, migration threads).
-pub const MAX_PRIORITY: u8 = 98;
+pub use crate::config::MAX_PRIORITY;
 
 /// Set by the supervisor in a child whose memory is to be locked (mlockall
 /// does not survive exec, so the child does it itself).

@@ -39,7 +39,16 @@ impl PortSpec {
 
     /// A port as vehicle.toml configures it.
     pub fn from_config(port: &crate::config::SerialPort) -> Self {
-        Self::new(&port.path, port.baud, port.parity.into())
+        Self::new(&port.path, port.baud, parity(port.parity))
+    }
+}
+
+/// vehicle.toml's parity as the serial port crate names it.
+fn parity(p: crate::config::Parity) -> Parity {
+    match p {
+        crate::config::Parity::None => Parity::None,
+        crate::config::Parity::Even => Parity::Even,
+        crate::config::Parity::Odd => Parity::Odd,
     }
 }
 

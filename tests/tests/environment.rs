@@ -126,6 +126,41 @@ fn processes_that_talk_to_no_device_compile_no_device_codec() {
     assert!(!lrf.iter().any(|d| d == "rmodbus"), "{lrf:?}");
     let bridge = cargo_tree("forkmesh-plc-bridge", &[]);
     assert!(bridge.iter().any(|d| d == "rmodbus"), "{bridge:?}");
+    // The vehicle model is the simulator's and the action layer's (its
+    // offline simulator) alone; the configuration and the geometry are
+    // crates of their own, and the configuration needs no iceoryx2 port.
+    for package in [
+        "forkmesh-sequencer",
+        "forkmesh-deliberative",
+        "forkmesh-supervisor",
+    ] {
+        let deps = cargo_tree(package, &[]);
+        assert!(
+            !deps.iter().any(|d| d == "forkmesh-model"),
+            "{package}: {deps:?}"
+        );
+    }
+    assert!(
+        cargo_tree("forkmesh-sim", &[])
+            .iter()
+            .any(|d| d == "forkmesh-model")
+    );
+    let config = cargo_tree("forkmesh-config", &["--depth", "1"]);
+    assert_eq!(
+        config,
+        [
+            "forkmesh-config",
+            "forkmesh-contracts",
+            "serde",
+            "thiserror",
+            "toml",
+            "tracing"
+        ]
+    );
+    assert_eq!(
+        cargo_tree("forkmesh-geometry", &["--depth", "1"]),
+        ["forkmesh-geometry", "nalgebra", "serde"]
+    );
     // The codecs are bytes in, values out: no iceoryx2, no serial line.
     let codecs = cargo_tree("forkmesh-codecs", &["--depth", "1", "--all-features"]);
     assert_eq!(

@@ -16,12 +16,12 @@ use crate::control::{
 use crate::process::{ActionCore, ActionGoal};
 use crate::scan_synth::synthesize_scan;
 use anyhow::{Context, bail};
+use model::{ModelParams, PlantState, Setpoints, Vehicle};
 use rand::{SeedableRng, rngs::StdRng};
 use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 use shared::config::VehicleConfig;
 use shared::geometry::wrap;
-use shared::model::{ModelParams, PlantState, Setpoints, Vehicle};
 use shared::msg::{MotorCommand, Pose, ProtectiveStop, VehicleState};
 use shared::plot::{Bounds, Mark, Panel, Plot, Scale};
 use std::fmt::Write as _;

@@ -9,8 +9,8 @@ mod common;
 
 use action::control::Pose2;
 use action::process::{ActionGoal, run_until};
+use model::{ModelParams, PlantState, Setpoints, Vehicle};
 use shared::ipc::{Domain, Mesh, remove_domain_files};
-use shared::model::{ModelParams, PlantState, Setpoints, Vehicle};
 use shared::msg::{Pose, SCAN_STEPS, Scan, VehicleState, scan_flags};
 use shared::topics;
 use std::sync::Arc;

@@ -1,6 +1,6 @@
 //! The `[camera]` table of config/vehicle.toml: intrinsics, the mounting pose,
 //! the tag on the pallet face and the validity gates. Plain data on shared's
-//! config types only, so that it can move as is into shared/src/config/ (then
+//! config types only, so that it can move as is into shared/config/src/ (then
 //! `VehicleConfig` gets `#[serde(default)] pub camera: CameraConfig` and
 //! [`CameraConfig::load_for`] becomes `cfg.camera.clone()`); what the camera
 //! makes of it lives in [`crate::geometry::CameraModel`]. Every key has a

@@ -13,7 +13,7 @@
 //! contacts (bits 0-2), so that a PC starting after a press and release
 //! still sees that the truck waits for the operator.
 
-use shared::model::Setpoints;
+use model::Setpoints;
 use shared::msg::plc_status;
 
 use codecs::plc::{Holding, control};

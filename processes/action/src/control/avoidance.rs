@@ -754,7 +754,7 @@ impl CollisionAvoidance {
 mod tests {
     use super::*;
     use crate::control::testutil::params;
-    use shared::model::kinematics;
+    use model::kinematics;
 
     fn obstacles() -> Vec<Obstacle> {
         vec![

@@ -515,8 +515,8 @@ fn opposite(d: Direction) -> Direction {
 mod tests {
     use super::*;
     use crate::control::testutil::params;
+    use model::kinematics;
     use shared::geometry::wrap;
-    use shared::model::kinematics;
 
     fn gains() -> Gains {
         Gains::new(0.4, 1.2, 2.0).unwrap()

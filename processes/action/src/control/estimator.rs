@@ -7,8 +7,8 @@
 //! restart) replaces it outright.
 
 use super::{Pose2, finite, pose_finite};
+use model::kinematics;
 use shared::geometry::wrap;
-use shared::model::kinematics;
 
 /// A fix farther than this from the estimate replaces it.
 pub const GATE_M: f64 = 0.3;

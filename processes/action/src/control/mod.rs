@@ -402,8 +402,7 @@ pub(crate) mod testutil {
     ) -> Pose2 {
         let mut pose = pose;
         for _ in 0..ms {
-            let (dx, dy, dth) =
-                shared::model::kinematics(pose.theta, v_mps, steer_rad, wheelbase_m);
+            let (dx, dy, dth) = model::kinematics(pose.theta, v_mps, steer_rad, wheelbase_m);
             pose = Pose2::new(
                 pose.x + dx * 1e-3,
                 pose.y + dy * 1e-3,

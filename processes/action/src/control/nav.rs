@@ -79,7 +79,7 @@ impl NavVars {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shared::model::kinematics;
+    use model::kinematics;
 
     /// (8)-(10) agree with a finite difference of the variables along (1)-(3).
     #[test]

@@ -5,10 +5,14 @@
 //! back-off that resets after stable running).
 
 use super::{ConfigError, Source, config_dir, overrides_for, positive};
-use crate::topics::ReadyTopic;
+use contracts::topics::ReadyTopic;
 use serde::Deserialize;
 use std::collections::HashSet;
 use std::path::Path;
+
+/// The highest priority mesh.toml may give: 99 is the kernel's own
+/// (watchdog, migration threads).
+pub const MAX_PRIORITY: u8 = 98;
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -176,14 +180,11 @@ impl MeshConfig {
             return Err(src.invalid("supervisor.stable_after_s", "must be positive"));
         }
         if let Some(prio) = s.realtime_priority
-            && !(1..=crate::rt::MAX_PRIORITY).contains(&prio)
+            && !(1..=MAX_PRIORITY).contains(&prio)
         {
             return Err(src.invalid(
                 "supervisor.realtime_priority",
-                format!(
-                    "{prio}: SCHED_FIFO priorities are 1-{}",
-                    crate::rt::MAX_PRIORITY
-                ),
+                format!("{prio}: SCHED_FIFO priorities are 1-{}", MAX_PRIORITY),
             ));
         }
         let mut seen = HashSet::new();
@@ -238,13 +239,13 @@ impl MeshConfig {
                 ));
             }
             if let Some(prio) = p.realtime_priority
-                && !(1..=crate::rt::MAX_PRIORITY).contains(&prio)
+                && !(1..=MAX_PRIORITY).contains(&prio)
             {
                 return Err(bad(
                     "realtime_priority",
                     format!(
                         "{prio}: SCHED_FIFO priorities are 1-{} (the kernel's own threads use 99)",
-                        crate::rt::MAX_PRIORITY
+                        MAX_PRIORITY
                     ),
                 ));
             }
@@ -282,7 +283,7 @@ mod tests {
 
     #[test]
     fn the_shipped_mesh_loads() {
-        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/mesh.toml");
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/mesh.toml");
         let cfg = MeshConfig::load(&file).unwrap();
         assert!(cfg.process("plc-bridge").is_some());
     }

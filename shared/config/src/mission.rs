@@ -319,7 +319,7 @@ mod tests {
 
     #[test]
     fn the_shipped_missions_load() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/missions");
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/missions");
         for m in ["paper", "blocked", "estop"] {
             Mission::load(&root.join(format!("{m}.toml"))).unwrap();
         }

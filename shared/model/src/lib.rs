@@ -6,8 +6,8 @@
 //! Deviation from print: (6) adds the wheel inertias I_f, I_r to a mass, which
 //! is dimensionally wrong; we use I_f / r_f^2 and I_r / r_r^2 (as (7) does).
 
-use crate::config::VehicleConfig;
-use crate::geometry::{limit, wrap};
+use config::VehicleConfig;
+use geometry::{limit, wrap};
 
 #[derive(Debug, Clone)]
 pub struct ModelParams {

@@ -42,14 +42,18 @@ impl SiteConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::VehicleConfig;
+    use crate::VehicleConfig;
     use std::path::Path;
 
     const FILE: &str = "config/vehicle.toml";
 
     fn shipped() -> String {
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(FILE))
-            .unwrap()
+        std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../..")
+                .join(FILE),
+        )
+        .unwrap()
     }
 
     fn load(text: &str, set: &[(&str, &str)]) -> Result<VehicleConfig, ConfigError> {

@@ -156,17 +156,6 @@ pub enum Parity {
     Odd,
 }
 
-#[cfg(feature = "devices")]
-impl From<Parity> for serialport::Parity {
-    fn from(p: Parity) -> Self {
-        match p {
-            Parity::None => serialport::Parity::None,
-            Parity::Even => serialport::Parity::Even,
-            Parity::Odd => serialport::Parity::Odd,
-        }
-    }
-}
-
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Sensors {
@@ -557,8 +546,12 @@ mod tests {
     const FILE: &str = "config/vehicle.toml";
 
     fn text() -> String {
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(FILE))
-            .unwrap()
+        std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../..")
+                .join(FILE),
+        )
+        .unwrap()
     }
 
     /// vehicle.toml with `key`'s line replaced by `key = value` (the key's

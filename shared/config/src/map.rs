@@ -2,7 +2,7 @@
 //! polygons, static obstacles disks, moving obstacles follow scripted waypoints;
 //! via points and edges form the planner's graph; stations hold pallets.
 
-use crate::config::{ConfigError, Source};
+use crate::{ConfigError, Source};
 use serde::Deserialize;
 use std::collections::HashSet;
 use std::path::Path;
@@ -146,7 +146,7 @@ impl Map {
     /// pallet's station) to something the map declares. An error names the
     /// entry (`via_points[3].x_m`) and the line of its name.
     pub fn validate(&self, src: &Source) -> Result<(), ConfigError> {
-        use crate::config::Bounds::{self, *};
+        use crate::Bounds::{self, *};
         let coord = Within(-MAX_COORD_M, MAX_COORD_M);
         let bad = |array: &str, i: usize, name: &str, field: &str, why: String| {
             let needle = if name.is_empty() {
@@ -324,13 +324,16 @@ impl Map {
                 return bad("reflectors", i, "", "", format!("coordinates {within}"));
             }
         }
-        if self.pallets.len() > crate::msg::MAX_PALLETS {
+        if self.pallets.len() > contracts::msg::MAX_PALLETS {
             return bad(
                 "pallets",
-                crate::msg::MAX_PALLETS,
-                &self.pallets[crate::msg::MAX_PALLETS].name,
+                contracts::msg::MAX_PALLETS,
+                &self.pallets[contracts::msg::MAX_PALLETS].name,
                 "",
-                format!("a map holds at most {} pallets", crate::msg::MAX_PALLETS),
+                format!(
+                    "a map holds at most {} pallets",
+                    contracts::msg::MAX_PALLETS
+                ),
             );
         }
         let (mut pallets, mut taken) = (HashSet::new(), HashSet::new());
@@ -493,7 +496,7 @@ moving = [{ name = "m", r_m = 0.3, waypoints = [[0.0, 0.0, 1.0], [2.0, 0.0, 3.0]
 
     #[test]
     fn the_shipped_map_loads() {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         Map::load(&root.join("config/maps/warehouse.toml")).unwrap();
         let m = Map::load(&root.join("config/maps/crossdock.toml")).unwrap();
         let tags: HashSet<u32> = m.pallets.iter().map(|p| p.tag_id).collect();

@@ -1,10 +1,12 @@
-//! Configuration from config/*.toml. Errors name the file, the line and the key;
+//! Layer: all. Configuration from config/*.toml, and the site's map
+//! ([`map`]). Errors name the file, the line and the key;
 //! unknown keys are refused (a typo in a gain must not silently fall back to a
 //! default). Tests and operators override single keys with `FORKMESH_SET`
 //! (`serial.nav200.path="/tmp/x"; limits.v_max_mps=0.5`), which every child
 //! process inherits.
 
 mod control;
+pub mod map;
 mod mesh;
 mod mission;
 mod safety;
