@@ -3,7 +3,7 @@
 //!
 //! The keys added after the first release have serde defaults, so that a
 //! vehicle.toml written before them still loads; the defaults are the values
-//! the closed-loop tests in processes/action were run with.
+//! the closed-loop tests in processes/reflexive/action were run with.
 
 use super::{Bounds, ConfigError, MAX_MS, Source};
 use serde::Deserialize;

@@ -414,7 +414,7 @@ pub(crate) mod testutil {
 
     pub fn vehicle_config() -> VehicleConfig {
         let path =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config/vehicle.toml");
         VehicleConfig::load(&path).expect("config/vehicle.toml")
     }
 }
@@ -444,7 +444,7 @@ mod tests {
         let p = testutil::params();
         assert!(p.gains.k_v2() > 2.0 * p.gains.k_v1());
         let path =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config/vehicle.toml");
         let text = std::fs::read_to_string(&path).unwrap();
         let src = shared::config::Source::from_text(&path, &text);
         let mut cfg: VehicleConfig = src.parse(&[("control.k_v2".into(), "0.7".into())]).unwrap();

@@ -248,7 +248,7 @@ mod tests {
 
     fn core() -> BridgeCore {
         let path =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config/vehicle.toml");
         BridgeCore::new(&VehicleConfig::load(&path).unwrap())
     }
 

@@ -8,7 +8,8 @@ use action::offline::{LawKind, ObstacleSource, Setup};
 use shared::config::VehicleConfig;
 
 pub fn config() -> VehicleConfig {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config/vehicle.toml");
     VehicleConfig::load(&path).expect("config/vehicle.toml")
 }
 

@@ -156,7 +156,7 @@ mod tests {
     /// The repository's warehouse: the picture of the paper's mission.
     fn map() -> Map {
         let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../config/maps/warehouse.toml");
+            .join("../../../config/maps/warehouse.toml");
         Map::load(&file).unwrap()
     }
 

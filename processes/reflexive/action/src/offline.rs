@@ -967,7 +967,7 @@ mod tests {
             args: SimulateArgs,
         }
         let file =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config/vehicle.toml");
         let parse = |gains: &str, duration: &str| {
             <Cli as clap::Parser>::try_parse_from([
                 "simulate",

@@ -45,7 +45,8 @@ fn obstacles(rng: &mut StdRng, n: usize) -> Vec<Obstacle> {
 }
 
 fn main() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config/vehicle.toml");
     let cfg = VehicleConfig::load(&path).expect("config/vehicle.toml");
     let p = ControlParams::from_config(&cfg).expect("params");
     let dt = p.period_s;

@@ -543,7 +543,7 @@ mod tests {
     #[test]
     fn the_outline_runs_from_the_rear_bumper_to_the_tines_tips() {
         let cfg = shared::config::VehicleConfig::load(
-            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml"),
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../config/vehicle.toml"),
         )
         .unwrap();
         let g = &cfg.geometry;
