@@ -6,7 +6,7 @@
 //! publishes passes the bridge's check and stays within the vehicle's
 //! limits.
 
-use crate::process::{ActionCore, ActionGoal, goal_of, limits_of};
+use crate::core::{ActionCore, ActionGoal, goal_of, limits_of};
 use arbitrary::{Result, Unstructured};
 use shared::fuzz as any;
 use shared::validate::Validate;

@@ -13,7 +13,7 @@
 use crate::control::{
     ControlParams, Direction, NavigationFunction, Obstacle, Path, PathTracker, Pose2,
 };
-use crate::process::{ActionCore, ActionGoal};
+use crate::core::{ActionCore, ActionGoal};
 use crate::scan_synth::synthesize_scan;
 use anyhow::{Context, bail};
 use model::{ModelParams, PlantState, Setpoints, Vehicle};

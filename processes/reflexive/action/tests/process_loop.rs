@@ -8,7 +8,8 @@
 mod common;
 
 use action::control::Pose2;
-use action::process::{ActionGoal, run_until};
+use action::core::ActionGoal;
+use action::process::run_until;
 use model::{ModelParams, PlantState, Setpoints, Vehicle};
 use shared::ipc::{Domain, Mesh, remove_domain_files};
 use shared::msg::{Pose, SCAN_STEPS, Scan, VehicleState, scan_flags};
