@@ -90,11 +90,38 @@ impl FieldParams {
         v * reaction_s + v * v / (2.0 * self.stop_decel_mps2) + self.margin_m
     }
 
+    /// The largest speed whose stopping distance is at most `travel_m`
+    /// (the inverse of [`Self::stopping_distance`]; 0 within the margin).
+    pub fn speed_within(&self, travel_m: f64, reaction_s: f64) -> f64 {
+        let (a, t) = (self.stop_decel_mps2, reaction_s.max(0.0));
+        let s = travel_m - self.margin_m;
+        if !(s > 0.0 && a > 0.0) {
+            return 0.0;
+        }
+        // v t + v^2 / (2 a) = s.
+        a * ((t * t + 2.0 * s / a).sqrt() - t)
+    }
+
     /// The motion from `pose` at speed `v` (sign: direction) and steering
     /// `steer`, over the stopping distance.
     pub fn sweep(&self, pose: Pose2, v_mps: f64, steer_rad: f64, reaction_s: f64) -> Sweep {
         let sign = if v_mps < 0.0 { -1.0 } else { 1.0 };
-        let length = self.stopping_distance(v_mps, reaction_s);
+        self.sweep_over(
+            pose,
+            sign,
+            steer_rad,
+            self.stopping_distance(v_mps, reaction_s),
+        )
+    }
+
+    /// The motion from `pose` in direction `sign` with steering `steer`
+    /// over `length` of wheel travel.
+    pub fn sweep_over(&self, pose: Pose2, sign: f64, steer_rad: f64, length: f64) -> Sweep {
+        let length = if length.is_finite() {
+            length.max(0.0)
+        } else {
+            0.0
+        };
         let ds = 0.05;
         let n = ((length / ds).ceil() as usize).clamp(1, 200);
         let ds = length / n as f64;
@@ -130,6 +157,19 @@ impl FieldParams {
     /// of (x, y), closer than it is at `now`, and (x, y) within `radius`
     /// of the outline counts (a disk).
     pub fn intrudes(&self, now: &Pose2, sweep: &Sweep, x: f64, y: f64, radius: f64) -> bool {
+        self.travel_to_intrusion(now, sweep, x, y, radius).is_some()
+    }
+
+    /// The wheel travel along `sweep` to its first pose at which (x, y)
+    /// intrudes as [`Self::intrudes`] counts it; None if it never does.
+    pub fn travel_to_intrusion(
+        &self,
+        now: &Pose2,
+        sweep: &Sweep,
+        x: f64,
+        y: f64,
+        radius: f64,
+    ) -> Option<f64> {
         let d0 = self.distance(now, x, y) - radius;
         // Nothing within reach of the sweep: skip the poses.
         let reach = sweep.length_m
@@ -137,12 +177,17 @@ impl FieldParams {
             + self.outline.half_width_m
             + self.side_m;
         if d0 > reach {
-            return false;
+            return None;
         }
-        sweep.poses.iter().any(|p| {
-            let d = self.distance(p, x, y) - radius;
-            d < self.side_m && d < d0 - APPROACH_M
-        })
+        let ds = sweep.length_m / sweep.poses.len().max(1) as f64;
+        sweep
+            .poses
+            .iter()
+            .position(|p| {
+                let d = self.distance(p, x, y) - radius;
+                d < self.side_m && d < d0 - APPROACH_M
+            })
+            .map(|i| (i + 1) as f64 * ds)
     }
 }
 
@@ -179,6 +224,40 @@ mod tests {
         // Ahead but beside the way: only within side_m of the outline.
         assert!(f.intrudes(&now, &s, 2.0, 0.58, 0.0));
         assert!(!f.intrudes(&now, &s, 2.0, 0.65, 0.0));
+    }
+
+    /// What the law's field cap builds on: the speed whose stopping distance
+    /// is a given travel, and the travel to the first intruding pose.
+    #[test]
+    fn speed_within_inverts_the_stopping_distance_and_travel_agrees_with_intrudes() {
+        let f = params();
+        for v in [0.05, 0.3, 0.8] {
+            let s = f.stopping_distance(v, 0.2);
+            assert!((f.speed_within(s, 0.2) - v).abs() < 1e-9, "{v}");
+        }
+        assert_eq!(f.speed_within(0.1, 0.2), 0.0, "within the margin");
+        let now = Pose2::new(0.0, 0.0, 0.0);
+        for steer in [0.0, 0.4, -1.0] {
+            let s = f.sweep(now, 0.8, steer, 0.2);
+            for (x, y) in [
+                (2.0, 0.0),
+                (2.3, 0.3),
+                (1.0, -0.58),
+                (-1.4, 0.58),
+                (5.0, 0.0),
+            ] {
+                let t = f.travel_to_intrusion(&now, &s, x, y, 0.0);
+                assert_eq!(t.is_some(), f.intrudes(&now, &s, x, y, 0.0), "{x}, {y}");
+                if let Some(t) = t {
+                    assert!(t > 0.0 && t <= s.length_m + 1e-9, "{t}");
+                }
+            }
+        }
+        // Straight ahead: the tips come within side_m of x after
+        // x - front - side of travel (to the sweep's 5 cm).
+        let s = f.sweep(now, 0.8, 0.0, 0.2);
+        let t = f.travel_to_intrusion(&now, &s, 2.0, 0.0, 0.0).unwrap();
+        assert!((t - (2.0 - 1.35 - 0.1)).abs() <= 0.05 + 1e-9, "{t}");
     }
 
     #[test]
