@@ -646,6 +646,11 @@ impl ActionCore {
                 (o.command, CommandMode::Auto)
             }
             Active::Avoid(a) => {
+                a.set_field(Some(crate::control::avoidance::FieldAhead {
+                    params: *self.protection.field(),
+                    reaction_s: self.protection.reaction_s(),
+                    points: self.scan_points.clone(),
+                }));
                 let o = a.step(p, pose, steer, &self.obstacles, dt);
                 st.reached = o.reached;
                 st.blocked = o.blocked;

@@ -310,7 +310,13 @@ fn rings_true_disks_subset() {
 /// From scans the rings are harder: the laser shows the ring's near side
 /// only, so the way round is planned through space not yet seen, and the
 /// gap is found only on arrival (and the scan keeps the 12 nearest
-/// obstacles). The floor is what the law reaches (9 of 16 with a way).
+/// obstacles). The floor is what the law reaches with the action process's
+/// protective field in the loop (9 of 16 with a way, 2026-12-22: the law
+/// slows to what the field lets through and keeps the side it goes round
+/// on). Of the 7 misses, 3 end 0.155-0.157 m from the via point (its
+/// tolerance 0.15 m) with the field holding: the fork and the field at
+/// v_min reach 1.6 m ahead of O_b, the ring's inside is 1.48-1.55 m from
+/// the via point; 3 stall outside the ring on the side kept, 1 inside it.
 const RINGS_SCANNED_MIN: f64 = 0.5;
 
 /// The debug subset has 4 rings with a way, too few for a rate: it checks

@@ -61,15 +61,46 @@
 //!    speed), or near the via point the pure-pursuit arc through it,
 //!    c = 2 sin(e) / rho, when that turns harder (the via point is reached
 //!    along an arc, not orbited; at full lock O_b turns on a 0.34 m radius).
+//!    The side kept: from scans, the way round an obstacle is planned
+//!    through space not yet seen, and every scan that shows more of the side
+//!    the truck turns to lengthens that way, so D's descent flipped from side
+//!    to side (the truck stood to swing its wheel at each flip, and the
+//!    stall detector ended it in front of a ring whose gap was behind). A
+//!    descent that turns more than SIDE_FLIP_RAD from the last reference
+//!    heading is taken only when the way on the old side (D's descent from
+//!    LOOKAHEAD_M along the last heading) is longer by more than SIDE_TIE_M;
+//!    else the reference heading stays on the old side. Only forward: a
+//!    reversal or a back-off (1.) follows D's own descent. Progress (the
+//!    stall detector's W) is still measured against D's own descent, at the
+//!    truck as at the record (had it counted the side kept, a ring without
+//!    a way was circled until the run's end instead of reported blocked).
 //! 3. Speed: |v| = v_nom max(s cos(e), C_TURN) f_wheel (a back-off at
 //!    v_nom), v_nom = min(K_APPROACH rho, v_max) (reversing at most
 //!    REVERSE_MAX_MPS), f_wheel falling from 1 to 0 as the wheel is 0.15 to
 //!    0.65 rad from its set-point (stand and steer); then capped by the
-//!    barrier and raised to the drive's dead band v_min where the barrier
-//!    allows.
+//!    protective field ([`FieldAhead`]) and by the barrier, and raised to
+//!    the drive's dead band v_min where the barrier allows.
+//!
+//!    The field cap. The barrier keeps the disk (O_b, r) out of r_i + m,
+//!    but the truck is longer than its disk: the fork's tips are 1.35 m
+//!    ahead of O_b, and the action process's protective field reaches the
+//!    stopping distance at the commanded speed beyond them (at least
+//!    field_margin_m + field_side_m, 1.6 m from O_b at standstill). Where
+//!    the law drives toward an obstacle the barrier lets it near (a via
+//!    point 1.55 m inside a ring of disks) the field stopped the truck at
+//!    speed and held it, and the law reported blocked 0.15-0.16 m from the
+//!    via point. The law now asks for no more than the largest speed whose
+//!    field (the same geometry, reaction time and scan points as the
+//!    protection's, along the arc of its own command) stays FIELD_BUFFER_M
+//!    short of the first point it would take in: it arrives at what the
+//!    field lets through at v_min instead of at v = rho. The cap never goes
+//!    below v_min: below that the field itself decides, as before.
 //!
 //! What it guarantees:
-//! * No collision. The barrier caps |v| so that gamma~_i = rho_i^2 -
+//! * No collision. The protective field is applied after the law as
+//!   before (the field cap only lowers the speed the law asks for, so the
+//!   field sees a shorter sweep, never a longer one, and still stops the
+//!   truck for what enters it). The barrier caps |v| so that gamma~_i = rho_i^2 -
 //!   (r + r_i + m)^2 obeys gamma~_i' >= -lambda gamma~_i for every obstacle
 //!   given: gamma_i' = -2 rho_i cos(beta_i) v cos(delta), so the cap
 //!   s cos(delta) cos(beta_i) |v| <= lambda gamma~_i / (2 rho_i), with
@@ -79,7 +110,12 @@
 //!   so. lambda <= accel_max / v_max keeps the cap followable; m absorbs the
 //!   PLC's lag and the pose noise.
 //! * D does not rise while the truck goes the way of the descent
-//!   (s cos(e) >= 0 gives dD/dt <= 0). It rises in two bounded cases: a
+//!   (s cos(e) >= 0 gives dD/dt <= 0). While the side is kept the truck
+//!   goes the way of the old side's descent: that way's length falls, and
+//!   D (the shorter way) may rise, by at most SIDE_TIE_M, since the old way
+//!   is kept only while it is at most that much longer; a side is changed
+//!   only for a way shorter by SIDE_TIE_M, so the side cannot chatter.
+//!   Otherwise D rises in two bounded cases: a
 //!   forward turn with pi/2 < |e| < REVERSE_ON_RAD, where the turn is at
 //!   full lock and O_b travels R_min |de| (R_min = l / tan(delta_max) =
 //!   0.34 m) until e is back under pi/2, so D rises by at most |grad D|
@@ -122,6 +158,7 @@
 use super::geodesic::Geodesic;
 use super::nav::{NavVars, RHO_SINGULAR_M};
 use super::{Command, ControlParams, Limiter, Pose2, finite, pose_finite};
+use crate::protective::field::FieldParams;
 use serde::Serialize;
 use shared::geometry::wrap;
 
@@ -346,7 +383,30 @@ pub struct AvoidOutput {
     pub reversing: bool,
     pub distance_m: f64,
     pub invalid_input: bool,
+    /// The protective field's speed lowered the speed ([`FieldAhead`]).
+    pub field_capped: bool,
 }
+
+/// The protective field the action process applies to the law's command
+/// ([`crate::protective`]) and the scan it checks: the law asks for no more
+/// speed than the field at that speed leaves clear (module docs, 3.).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldAhead {
+    pub params: FieldParams,
+    /// The protection's reaction time now (its laser period, a control
+    /// period and a bridge cycle).
+    pub reaction_s: f64,
+    /// World points of the newest scan, as the field sees them (not the
+    /// disks: those enclose what is seen with a margin, and a cap from them
+    /// would slow the truck where the field lets it pass).
+    pub points: Vec<(f64, f64)>,
+}
+
+/// The law's field cap keeps the stopping distance this much short of the
+/// first obstacle it would bring into the field: the protection takes the
+/// larger of the commanded and the measured speed, and the measured one
+/// lags a falling command by the PLC's loop and the bridge's cycle.
+pub const FIELD_BUFFER_M: f64 = 0.05;
 
 /// Path curvature per radian of heading error (1/m): e decays over ~0.5 m.
 pub const K_CURV: f64 = 2.0;
@@ -414,7 +474,17 @@ pub struct CollisionAvoidance {
     stalled_at: Option<f64>,
     geodesic: Option<Geodesic>,
     limiter: Limiter,
+    field: Option<FieldAhead>,
+    /// The reference heading of the last step (the side kept).
+    heading: Option<f64>,
 }
+
+/// The side kept ([`CollisionAvoidance`]'s hysteresis, module docs 2.): a
+/// new reference heading this far from the last one is a change of side...
+pub const SIDE_FLIP_RAD: f64 = 1.0;
+/// ... taken only when the way on the old side, from LOOKAHEAD_M along the
+/// last heading, is longer than the new one by more than this.
+pub const SIDE_TIE_M: f64 = 1.0;
 
 impl CollisionAvoidance {
     pub fn new(goal: Pose2) -> Self {
@@ -431,6 +501,8 @@ impl CollisionAvoidance {
             stalled_at: None,
             geodesic: None,
             limiter: Limiter::new(),
+            field: None,
+            heading: None,
         }
     }
 
@@ -439,9 +511,16 @@ impl CollisionAvoidance {
     }
 
     pub fn set_goal(&mut self, goal: Pose2) {
-        let limiter = self.limiter.clone();
+        let (limiter, field) = (self.limiter.clone(), self.field.take());
         *self = Self::new(goal);
         self.limiter = limiter;
+        self.field = field;
+    }
+
+    /// The protective field the command will meet (None: the law alone,
+    /// no field cap).
+    pub fn set_field(&mut self, field: Option<FieldAhead>) {
+        self.field = field;
     }
 
     pub fn limiter_mut(&mut self) -> &mut Limiter {
@@ -494,6 +573,61 @@ impl CollisionAvoidance {
             }
         }
         cap
+    }
+
+    /// The largest |v| up to `speed` whose protective field, driving with
+    /// sign `s` and steering `steer`, stays clear of the field's scan, with
+    /// [`FIELD_BUFFER_M`] to spare.
+    fn field_cap(f: &FieldAhead, pose: Pose2, s: f64, steer: f64, speed: f64) -> f64 {
+        let fp = &f.params;
+        let length = fp.stopping_distance(speed, f.reaction_s) + FIELD_BUFFER_M;
+        let sweep = fp.sweep_over(pose, s, steer, length);
+        let first = f
+            .points
+            .iter()
+            .filter(|&&(x, y)| finite(&[x, y]))
+            .filter_map(|&(x, y)| fp.travel_to_intrusion(&pose, &sweep, x, y, 0.0))
+            .fold(f64::INFINITY, f64::min);
+        if first.is_finite() {
+            fp.speed_within(first - FIELD_BUFFER_M, f.reaction_s)
+                .min(speed)
+        } else {
+            speed
+        }
+    }
+
+    /// Hysteresis on the way round (module docs, 2.): when D's descent
+    /// turns more than SIDE_FLIP_RAD from the last reference heading, the
+    /// way on the old side (D's descent from LOOKAHEAD_M along the last
+    /// heading) is kept while it is at most SIDE_TIE_M longer.
+    fn keep_side(&mut self, g: &Geodesic, pose: Pose2, h: f64) -> f64 {
+        let Some(prev) = self.heading else {
+            self.heading = Some(h);
+            return h;
+        };
+        // Reversing (a turn toward theta_d or a back-off) follows D's own
+        // descent: the side is the forward motion's (module docs, 1.).
+        let out = if wrap(h - prev).abs() > SIDE_FLIP_RAD && self.sign > 0.0 {
+            let ahead = |a: f64| {
+                (
+                    pose.x + LOOKAHEAD_M * a.cos(),
+                    pose.y + LOOKAHEAD_M * a.sin(),
+                )
+            };
+            let (ox, oy) = ahead(prev);
+            let (nx, ny) = ahead(h);
+            if g.distance(ox, oy) <= g.distance(nx, ny) + SIDE_TIE_M {
+                g.lookahead(ox, oy, LOOKAHEAD_M)
+                    .map(|(x, y)| (y - pose.y).atan2(x - pose.x))
+                    .unwrap_or(h)
+            } else {
+                h
+            }
+        } else {
+            h
+        };
+        self.heading = Some(out);
+        out
     }
 
     /// Stall bookkeeping; true when the truck has not got on (module docs).
@@ -558,6 +692,7 @@ impl CollisionAvoidance {
             reversing: false,
             distance_m: f64::NAN,
             invalid_input: false,
+            field_capped: false,
         };
         if !pose_finite(&pose) || !pose_finite(&self.goal) {
             out.invalid_input = true;
@@ -615,13 +750,18 @@ impl CollisionAvoidance {
         });
         let (d, theta_d) = way_left(p, g, obstacles, pose, self.goal);
         let rho = out.distance_m;
-        let (false, Some(theta_d)) = (inside || !d.is_finite(), theta_d) else {
+        let (false, Some(descent)) = (inside || !d.is_finite(), theta_d) else {
             // Inside an obstacle disk, or no way to the via point in what is
             // known: a dead end now.
+            self.heading = None;
             out.blocked = true;
             out.command = self.limiter.stop(p, dt);
             return out;
         };
+        // Progress is measured against D's own descent; the truck steers by
+        // the side it keeps.
+        let e_descent = wrap(descent - pose.theta);
+        let theta_d = self.keep_side(g, pose, descent);
         let e = wrap(theta_d - pose.theta);
         // A stall stays reported until the world changes under it.
         if let Some(at) = self.stalled_at {
@@ -634,7 +774,7 @@ impl CollisionAvoidance {
                 return out;
             }
         }
-        if self.stalled(p, g, obstacles, pose, (d, e), dt) {
+        if self.stalled(p, g, obstacles, pose, (d, e_descent), dt) {
             self.stalled_at = Some(d);
             out.blocked = true;
             out.command = self.limiter.stop(p, dt);
@@ -704,6 +844,15 @@ impl CollisionAvoidance {
             .clamp(0.0, 1.0);
         self.steering = (measured - target).abs() > WHEEL_FREE_RAD;
         let mut speed = nominal * align * wheel;
+        // The protective field at this speed: slow so that it stays clear of
+        // what the law knows, down to the dead band, where the field decides.
+        if let Some(f) = &self.field {
+            let cap = Self::field_cap(f, pose, s, steer, speed);
+            if cap < speed {
+                speed = cap.max(p.v_min_mps.min(speed));
+                out.field_capped = true;
+            }
+        }
         let (lo, hi) = (measured.min(steer), measured.max(steer));
         let cos_d = if lo <= 0.0 && hi >= 0.0 {
             1.0
@@ -1042,6 +1191,92 @@ mod tests {
         panic!("not reached, at {s:?}");
     }
 
+    /// The protective field of the process's defaults (vehicle.toml).
+    fn field(points: Vec<(f64, f64)>) -> FieldAhead {
+        use crate::protective::field::Outline;
+        FieldAhead {
+            params: FieldParams {
+                outline: Outline {
+                    front_m: 1.35,
+                    rear_m: 1.55,
+                    half_width_m: 0.5,
+                },
+                wheelbase_m: 1.2,
+                side_m: 0.1,
+                margin_m: 0.15,
+                stop_decel_mps2: 0.6,
+            },
+            reaction_s: 0.17,
+            points,
+        }
+    }
+
+    /// A via point 1.5 m before a wall the laser sees (the inside of a
+    /// ring): the law slows so that the field at its speed stays clear of
+    /// the wall, never below v_min, and gets there.
+    #[test]
+    fn the_field_cap_slows_to_what_the_field_lets_through() {
+        let p = params();
+        let wall: Vec<(f64, f64)> = (-20..=20).map(|i| (3.5, i as f64 * 0.05)).collect();
+        let f = field(wall.clone());
+        let goal = Pose2::new(2.0, 0.0, 0.0);
+        let mut ca = CollisionAvoidance::new(goal);
+        ca.set_field(Some(f.clone()));
+        let mut s = Pose2::new(-3.0, 0.0, 0.0);
+        let (mut steer, mut capped) = (0.0, 0);
+        for _ in 0..(60.0 / p.period_s) as usize {
+            let o = ca.step(&p, s, Some(steer), &[], p.period_s);
+            assert!(!o.blocked, "blocked at {s:?}");
+            if o.reached {
+                assert!(capped > 0, "never capped");
+                return;
+            }
+            let v = o.command.v_mps;
+            if o.field_capped {
+                capped += 1;
+                assert!(v >= p.v_min_mps.min(p.v_max_mps) - 1e-12, "{v}");
+            }
+            if v > p.v_min_mps + 1e-9 {
+                let sweep = f.params.sweep(s, v, o.command.steer_rad, f.reaction_s);
+                assert!(
+                    !wall
+                        .iter()
+                        .any(|&(x, y)| f.params.intrudes(&s, &sweep, x, y, 0.0)),
+                    "{v} m/s at {s:?} trips the field"
+                );
+            }
+            steer = o.command.steer_rad;
+            for _ in 0..50 {
+                let (dx, dy, dth) = kinematics(s.theta, v, steer, p.wheelbase_m);
+                s = Pose2::new(s.x + dx * 1e-3, s.y + dy * 1e-3, wrap(s.theta + dth * 1e-3));
+            }
+        }
+        panic!("not reached, at {s:?}");
+    }
+
+    /// On the ridge behind a disk on the line: the side taken first is kept
+    /// when the pose crosses the ridge (D's descent turns to the other side,
+    /// whose way is no shorter by SIDE_TIE_M).
+    #[test]
+    fn the_side_taken_is_kept_across_the_ridge() {
+        let p = params();
+        let obs = [Obstacle {
+            x_m: 4.0,
+            y_m: 0.0,
+            r_m: 0.5,
+        }];
+        let goal = Pose2::new(8.0, 0.0, 0.0);
+        let side = |ca: &CollisionAvoidance| ca.heading.expect("a heading").signum();
+        let mut fresh = CollisionAvoidance::new(goal);
+        fresh.step(&p, Pose2::new(1.5, -0.25, 0.0), Some(0.0), &obs, p.period_s);
+        assert_eq!(side(&fresh), -1.0, "below the ridge: round below");
+        let mut ca = CollisionAvoidance::new(goal);
+        ca.step(&p, Pose2::new(1.5, 0.25, 0.0), Some(0.0), &obs, p.period_s);
+        assert_eq!(side(&ca), 1.0, "above the ridge: round above");
+        ca.step(&p, Pose2::new(1.5, -0.25, 0.0), Some(0.0), &obs, p.period_s);
+        assert_eq!(side(&ca), 1.0, "the side is kept");
+    }
+
     /// Nose to a disk, so close that the barrier bars every forward motion:
     /// the law backs off (slowly), then goes round, without touching it.
     #[test]
@@ -1059,6 +1294,17 @@ mod tests {
         let (mut backed, mut min_clear) = (false, f64::INFINITY);
         for _ in 0..(90.0 / p.period_s) as usize {
             let o = ca.step(&p, s, Some(steer), &obs, p.period_s);
+            eprintln!(
+                "DBG {:.3} {:.3} {:.3} v {:.3} st {:.3} rev {} h {:?} g {:?}",
+                s.x,
+                s.y,
+                s.theta,
+                o.command.v_mps,
+                o.command.steer_rad,
+                o.reversing,
+                ca.heading,
+                ca.geodesic().and_then(|g| g.descent(s.x, s.y))
+            );
             assert!(!o.blocked, "blocked at {s:?}");
             if o.reached {
                 assert!(backed, "reached without backing off");
