@@ -184,6 +184,14 @@ pub fn remove_dir(domain: &Domain) {
     }
 }
 
+/// A domain that is over, every process of it reaped (a tool's or a test's
+/// own mesh at its end): its iceoryx2 files ([`crate::ipc::clean_domain`])
+/// and its lock folder go.
+pub fn remove_domain(domain: &Domain) {
+    crate::ipc::clean_domain(domain);
+    remove_dir(domain);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -286,11 +286,11 @@ impl Drop for TestMesh {
             let _ = c.kill();
             let _ = c.wait();
         }
-        shared::ipc::clean_domain(&self.domain);
-        // Every process of the domain is gone: its locks can go too, and the
-        // checkpoints a SIGKILLed supervisor could not remove (vehicle.toml's
-        // mission.state_dir, relative to the folder the processes ran in).
-        shared::lock::remove_dir(&self.domain);
+        // Every process of the domain is gone: its files and locks can go,
+        // and the checkpoints a SIGKILLed supervisor could not remove
+        // (vehicle.toml's mission.state_dir, relative to the folder the
+        // processes ran in).
+        shared::lock::remove_domain(&self.domain);
         shared::checkpoint::clear(&repo_root().join("target/forkmesh/state"), &self.domain);
         if !std::thread::panicking() {
             let _ = std::fs::remove_dir_all(&self.dir);

@@ -295,8 +295,7 @@ impl Drop for Run {
             let _ = self.up.kill();
         }
         let _ = self.up.wait();
-        shared::ipc::clean_domain(&self.domain);
-        shared::lock::remove_dir(&self.domain);
+        shared::lock::remove_domain(&self.domain);
         let _ = std::fs::remove_dir_all(&self.devices);
     }
 }

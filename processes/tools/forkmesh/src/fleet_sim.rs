@@ -279,8 +279,7 @@ impl Drop for Run {
         // Every child is gone: the domains' files and their process locks
         // (a supervisor's lock folder would otherwise stay in /tmp/forkmesh).
         for d in &self.domains {
-            shared::ipc::clean_domain(d);
-            shared::lock::remove_dir(d);
+            shared::lock::remove_domain(d);
         }
         if self.keep {
             eprintln!("the run's folder: {}", self.dir.display());

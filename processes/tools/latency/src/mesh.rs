@@ -186,9 +186,8 @@ impl Drop for MeshUnderTest {
         }
         let _ = self.up.kill();
         let _ = self.up.wait();
-        clean_domain(&self.domain);
-        // The launch locks' folder (/tmp/forkmesh/<domain>/) goes too.
-        shared::lock::remove_dir(&self.domain);
+        // Its files and the launch locks' folder (/tmp/forkmesh/<domain>/).
+        shared::lock::remove_domain(&self.domain);
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 }

@@ -342,9 +342,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         reads.push(run_reads);
         // The mesh left its domain's files while the bench's observer was
         // still a node of it; that node is gone now.
-        shared::ipc::clean_domain(&domain);
-        // Its processes are reaped: the domain's lock folder can go too.
-        shared::lock::remove_dir(&domain);
+        shared::lock::remove_domain(&domain);
         let _ = std::fs::remove_dir_all(&devices);
         let summary = read_summary(&file)
             .with_context(|| format!("run {k} (exit {status}) left no summary"))?;
