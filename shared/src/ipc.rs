@@ -844,8 +844,26 @@ impl<T: Debug + ZeroCopySend + Validate + 'static> Sub<T> {
         if let Some(v) = self.latest()? {
             return Ok(Some(v));
         }
-        let _ = self.listener.timed_wait(|_| {}, timeout);
+        self.wait_event(timeout);
         self.latest()
+    }
+
+    /// Block up to `timeout` for a publisher's wake-up, consuming it.
+    ///
+    /// iceoryx2 0.10's listener waits on a Unix datagram socket with the
+    /// timeout as `SO_RCVTIMEO`, and a timeout of zero there (any duration
+    /// under a microsecond, rounded to a timeval) means *no* timeout: the
+    /// read blocks until the next wake-up. A loop that waits for what is left
+    /// of its cycle asks for zero whenever it runs late, and then slept
+    /// until a publisher sent something, forever once none was left (the PLC
+    /// bridge of a mesh whose supervisor was killed, and its heartbeat to
+    /// the PLC, stopped with the commands). Under a microsecond is a poll.
+    pub fn wait_event(&self, timeout: Duration) {
+        if timeout < Duration::from_micros(1) {
+            let _ = self.listener.try_wait(|_| {});
+        } else {
+            let _ = self.listener.timed_wait(|_| {}, timeout);
+        }
     }
 }
 
@@ -934,6 +952,34 @@ mod tests {
     use super::*;
     use crate::msg::{FRAME_HEIGHT, FRAME_WIDTH, Frame};
     use crate::topics;
+
+    /// A wait for what is left of a late cycle (zero, or under the
+    /// microsecond a timeval holds) returns at once. Before: iceoryx2 set it
+    /// as the socket's receive timeout, where zero means none, and the wait
+    /// blocked until a publisher woke it, which in this test is never. The
+    /// waits run on a thread of their own so that a hang fails the test.
+    #[test]
+    fn a_zero_wait_for_a_wakeup_is_a_poll_not_forever() {
+        let domain = Domain {
+            prefix: format!("fm_w{}_", std::process::id()),
+        };
+        let (done, finished) = std::sync::mpsc::channel();
+        let d = domain.clone();
+        std::thread::spawn(move || {
+            let mesh = Mesh::open("unit", &d).unwrap();
+            let sub = mesh.subscriber(topics::POSE).unwrap();
+            let _publisher = mesh.publisher(topics::POSE).unwrap();
+            for t in [Duration::ZERO, Duration::from_nanos(500)] {
+                sub.wait_event(t);
+                assert!(sub.wait(t).unwrap().is_none());
+            }
+            sub.wait_event(Duration::from_millis(5));
+            done.send(()).unwrap();
+        });
+        let returned = finished.recv_timeout(Duration::from_secs(20));
+        clean_domain(&domain);
+        assert!(returned.is_ok(), "a zero wait blocked");
+    }
 
     /// A sample with a bool byte of 2, a NaN or an unknown enum byte is
     /// refused and counted by the port, and the good samples around it pass.

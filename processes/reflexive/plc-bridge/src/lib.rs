@@ -120,7 +120,7 @@ fn session(
             }
         }
         let wait = next_cycle.saturating_duration_since(Instant::now());
-        let _ = ports.commands.listener().timed_wait(|_| {}, wait);
+        ports.commands.wait_event(wait);
     }
     Ok(())
 }
