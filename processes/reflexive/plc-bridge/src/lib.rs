@@ -11,10 +11,11 @@
 pub mod arming;
 pub mod core;
 pub mod guard;
+pub mod link;
 
-use crate::core::{BridgeCore, Cycle};
+use crate::core::BridgeCore;
 use anyhow::{Result, bail};
-use codecs::plc::{self, FrameCollector, Holding, Inputs};
+use codecs::plc::FrameCollector;
 use shared::clock::now_ns;
 use shared::config::VehicleConfig;
 use shared::ipc::{Domain, Mesh, Poll, Pub, Sub};
@@ -92,7 +93,7 @@ fn session(
                 core.on_supervisor(&s);
             }
             let cycle = core.cycle(now_ns());
-            let result = transact(line, &mut collector, timeout, core, &cycle, cycle_due);
+            let result = link::transact(line, &mut collector, timeout, core, &cycle, cycle_due);
             match result {
                 Ok(inputs) => {
                     failures = 0;
@@ -123,74 +124,4 @@ fn session(
         ports.commands.wait_event(wait);
     }
     Ok(())
-}
-
-/// The cycle's transactions: the write (when the core has one), then, in a
-/// due cycle or before the first write of a session, the read of the inputs.
-fn transact(
-    line: &mut Line,
-    collector: &mut FrameCollector,
-    timeout: Duration,
-    core: &mut BridgeCore,
-    cycle: &Cycle,
-    cycle_due: bool,
-) -> Result<Option<(Inputs, u64)>> {
-    let Some(holding) = cycle.write else {
-        return read(line, collector, timeout).map(Some);
-    };
-    let written_ns = write(line, collector, timeout, &holding)?;
-    core.wrote(cycle, written_ns, now_ns());
-    if cycle_due {
-        read(line, collector, timeout).map(Some)
-    } else {
-        Ok(None)
-    }
-}
-
-/// fc 16: write the holding registers; returns when the request left (the
-/// write returned), before the PLC's answer.
-fn write(
-    line: &mut Line,
-    collector: &mut FrameCollector,
-    timeout: Duration,
-    holding: &Holding,
-) -> Result<u64> {
-    line.write_all(&plc::write_holdings_request(holding))?;
-    let written_ns = now_ns();
-    let (frame, _) = await_frame(line, collector, timeout)?;
-    plc::parse_write_holdings_response(&frame)?;
-    Ok(written_ns)
-}
-
-/// fc 04: read the input registers, stamped when the answer arrived.
-fn read(
-    line: &mut Line,
-    collector: &mut FrameCollector,
-    timeout: Duration,
-) -> Result<(Inputs, u64)> {
-    line.write_all(&plc::read_inputs_request())?;
-    let (frame, stamp) = await_frame(line, collector, timeout)?;
-    Ok((plc::parse_read_inputs_response(&frame)?, stamp))
-}
-
-/// Collect one response frame; a gap in the middle of a frame breaks it.
-fn await_frame(
-    line: &mut Line,
-    collector: &mut FrameCollector,
-    timeout: Duration,
-) -> Result<(Vec<u8>, u64)> {
-    let deadline = Instant::now() + timeout;
-    let mut buf = [0u8; 256];
-    collector.reset();
-    while Instant::now() < deadline {
-        let (bytes, stamp) = line.read_chunk(&mut buf, Duration::from_millis(5))?;
-        collector.push(bytes);
-        if let Some(f) = collector.next_frame() {
-            return Ok((f, stamp));
-        }
-    }
-    bail!(
-        "no response within {timeout:?} (crc errors so far: {})",
-        collector.crc_errors()
-    )
 }
