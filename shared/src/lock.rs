@@ -38,6 +38,10 @@ pub const LOCK_ROOT: &str = "/tmp/forkmesh";
 /// The lock of `forkmesh up`.
 pub const UP: &str = "up";
 
+/// The lock of a vehicle's simulator: `forkmesh run sim`, `up --sim`'s, or
+/// the fleet world's, which holds it in the domain of each of its trucks.
+pub const SIM: &str = "sim";
+
 #[derive(Debug, thiserror::Error)]
 pub enum LockError {
     #[error("{name} holds domain {prefix} as pid {pid}")]

@@ -249,3 +249,72 @@ fn run_refuses_a_process_that_is_already_alive() {
     assert_eq!(links(&t), before, "the device links were replaced");
     assert!(alive(sim));
 }
+
+/// The fleet world is each of its trucks' simulator. Before: it took no
+/// lock, so a second `forkmesh fleet world` with the same prefix (or a
+/// `forkmesh run sim` in a truck's domain) replaced the running world's
+/// device links under the trucks' drivers. After: both are refused with the
+/// world's pid and the links stay; a truck's own supervisor (`up` without
+/// `--sim`) is not refused for the world beside it (tests/fleet_world.rs
+/// runs trucks that way).
+#[test]
+fn a_second_fleet_world_is_refused_and_its_links_stay() {
+    let mut t = TestMesh::new("launch_world");
+    let map = harness::repo_root().join("config/maps/fleet.toml");
+    let devices = t.dir.join("worlds");
+    let world: Vec<String> = [
+        "fleet",
+        "world",
+        "--map",
+        &map.display().to_string(),
+        "--vehicles",
+        "fm01",
+        "--prefix",
+        &t.domain.prefix,
+        "--devices",
+        &devices.display().to_string(),
+    ]
+    .map(String::from)
+    .to_vec();
+    let args: Vec<&str> = world.iter().map(String::as_str).collect();
+    t.spawn_args("world", &args);
+    let plc = devices.join("fm01").join("plc");
+    assert!(
+        t.wait_for_paths(std::slice::from_ref(&plc), Duration::from_secs(60)),
+        "the world's devices did not appear\n{}",
+        t.log("world")
+    );
+    let link = |p: &PathBuf| {
+        (
+            std::fs::symlink_metadata(p).unwrap().ino(),
+            std::fs::read_link(p).unwrap(),
+        )
+    };
+    let before = link(&plc);
+    let pid = t.pid("world");
+    refused(&mut t, "world2", &args, pid);
+    let truck = shared::ipc::Domain {
+        prefix: format!("{}fm01_", t.domain.prefix),
+    };
+    let sim = t
+        .command(&["run", "sim"], "sim2")
+        .env("FORKMESH_PREFIX", &truck.prefix)
+        .spawn()
+        .unwrap();
+    t.track("sim2", sim);
+    let status = t
+        .wait_exit("sim2", Duration::from_secs(20))
+        .expect("`run sim` in the truck's domain was not refused");
+    assert!(!status.success());
+    assert!(
+        t.log("sim2").contains(&format!("pid {pid}")),
+        "{}",
+        t.log("sim2")
+    );
+    assert_eq!(link(&plc), before, "the world's device link was replaced");
+    assert!(alive(pid));
+    t.signal("world", libc::SIGINT);
+    let s = t.wait_exit("world", Duration::from_secs(15));
+    assert!(s.is_some(), "the world did not stop\n{}", t.log("world"));
+    shared::lock::remove_domain(&truck);
+}

@@ -27,8 +27,11 @@ impl Launch {
     /// Take the domain, or say who has it. Then wait for any process of
     /// the domain still alive (`forkmesh run X`, or a child of a killed
     /// supervisor that has not exited yet): after the grace, refuse with
-    /// its name and pid rather than start a second one beside it.
-    pub fn claim(domain: &Domain) -> Result<Self> {
+    /// its name and pid rather than start a second one beside it. A mesh
+    /// without a simulator of its own (`sim` false: a real vehicle, or a
+    /// truck of the fleet world) starts beside the simulator that holds the
+    /// domain's [`lock::SIM`]: that is its world, not a second mesh.
+    pub fn claim(domain: &Domain, sim: bool) -> Result<Self> {
         let up = match lock::acquire(domain, lock::UP) {
             Ok(h) => h,
             Err(LockError::Held { pid, .. }) => bail!(
@@ -41,7 +44,12 @@ impl Launch {
         let start = Instant::now();
         let mut said = false;
         loop {
-            let others = lock::held(domain, &[lock::UP])?;
+            let ours: &[&str] = if sim {
+                &[lock::UP]
+            } else {
+                &[lock::UP, lock::SIM]
+            };
+            let others = lock::held(domain, ours)?;
             if others.is_empty() {
                 return Ok(Self { _up: up });
             }

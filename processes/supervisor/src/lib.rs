@@ -18,49 +18,33 @@
 //! children's heartbeat and ready deadlines: it did not watch them then,
 //! and a child suspended with it would be killed as hung at the resume.
 
+mod child;
 pub mod launch;
 pub mod lifecycle;
 pub mod notify;
 pub mod policy;
+mod probe;
 mod reap;
 
+pub use child::{PARENT_ENV, die_with_parent};
+use child::{check_realtime, signal, spawn};
 pub use launch::Launch;
+use probe::Probe;
 
 use anyhow::{Context, Result};
 use lifecycle::{Action, Event, Level, Lifecycle};
 use policy::Exit;
 use shared::clock::now_ns;
-use shared::config::{MeshConfig, ProcessSpec};
-use shared::ipc::{Domain, Mesh, PREFIX_ENV, Sub};
-use shared::msg::{MAX_PROCESSES, Pallet, Pose, Scan, SimTruth, SupervisorStatus, VehicleState};
-use shared::topics::{self, ReadyTopic};
+use shared::config::MeshConfig;
+use shared::ipc::{Domain, Mesh};
+use shared::msg::{MAX_PROCESSES, SupervisorStatus};
+use shared::topics;
 use std::os::fd::AsRawFd;
 use std::path::PathBuf;
-use std::process::{Child, Command};
+use std::process::Child;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-
-/// Set in each child: the supervisor's pid.
-pub const PARENT_ENV: &str = "FORKMESH_PARENT_PID";
-
-/// In a child of the supervisor: exit when the supervisor dies.
-pub fn die_with_parent() {
-    let Some(expected) = std::env::var(PARENT_ENV)
-        .ok()
-        .and_then(|p| p.parse::<i32>().ok())
-    else {
-        return;
-    };
-    // SAFETY: prctl(PR_SET_PDEATHSIG) and getppid have no memory effects.
-    unsafe {
-        libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-        if libc::getppid() != expected {
-            eprintln!("forkmesh: the supervisor (pid {expected}) is gone; exiting");
-            std::process::exit(1);
-        }
-    }
-}
 
 pub struct Options {
     pub sim: bool,
@@ -98,72 +82,6 @@ pub struct Death {
     pub downtime_s: Option<f64>,
 }
 
-/// How a readiness probe recognises the first fresh sample.
-enum Probe {
-    Heartbeat,
-    Pose(Sub<Pose>),
-    Scan(Sub<Scan>),
-    Vehicle(Sub<VehicleState>),
-    Pallet(Sub<Pallet>),
-    Truth(Sub<SimTruth>),
-}
-
-impl Probe {
-    fn open(mesh: &Mesh, topic: Option<&str>) -> Result<Self> {
-        let Some(name) = topic else {
-            return Ok(Probe::Heartbeat);
-        };
-        let topic =
-            ReadyTopic::parse(name).ok_or_else(|| anyhow::anyhow!("unknown ready topic {name}"))?;
-        Ok(match topic {
-            ReadyTopic::Pose => Probe::Pose(mesh.subscriber(topics::POSE)?),
-            ReadyTopic::Scan => Probe::Scan(mesh.subscriber(topics::SCAN)?),
-            ReadyTopic::Vehicle => Probe::Vehicle(mesh.subscriber(topics::VEHICLE)?),
-            ReadyTopic::Pallet => Probe::Pallet(mesh.subscriber(topics::PALLET)?),
-            ReadyTopic::SimTruth => Probe::Truth(mesh.subscriber(topics::SIM_TRUTH)?),
-        })
-    }
-
-    /// The listener whose wake-up may mean ready: the topic's (None for
-    /// heartbeat readiness: the heartbeat's listener is the one).
-    fn listener(&self) -> Option<&shared::ipc::EventListener> {
-        match self {
-            Probe::Heartbeat => None,
-            Probe::Pose(s) => Some(s.listener()),
-            Probe::Scan(s) => Some(s.listener()),
-            Probe::Vehicle(s) => Some(s.listener()),
-            Probe::Pallet(s) => Some(s.listener()),
-            Probe::Truth(s) => Some(s.listener()),
-        }
-    }
-
-    /// A valid sample stamped after `since_ns` arrived (or, for heartbeat
-    /// readiness, a beat was seen).
-    fn ready(&self, since_ns: u64, beat_seen: bool) -> bool {
-        if let Some(l) = self.listener() {
-            // Its wake-ups are consumed here, or the wait would spin on them.
-            let _ = l.try_wait(|_| {});
-        }
-        let fresh = |stamp: u64| stamp >= since_ns;
-        match self {
-            Probe::Heartbeat => beat_seen,
-            Probe::Pose(s) => s
-                .latest()
-                .ok()
-                .flatten()
-                .is_some_and(|p| p.valid && fresh(p.stamp_ns)),
-            Probe::Scan(s) => s
-                .latest()
-                .ok()
-                .flatten()
-                .is_some_and(|p| p.is_valid() && fresh(p.stamp_ns)),
-            Probe::Vehicle(s) => s.latest().ok().flatten().is_some_and(|p| fresh(p.stamp_ns)),
-            Probe::Pallet(s) => s.latest().ok().flatten().is_some_and(|p| fresh(p.stamp_ns)),
-            Probe::Truth(s) => s.latest().ok().flatten().is_some_and(|p| fresh(p.stamp_ns)),
-        }
-    }
-}
-
 /// The shell's side of a child: its process and what watches it. Its
 /// lifecycle state is the core's ([`lifecycle::Child`], same index).
 struct Managed {
@@ -185,57 +103,6 @@ pub struct Supervisor {
     core: Lifecycle,
     seq: u64,
     stop: Option<Arc<AtomicBool>>,
-}
-
-fn spawn(spec: &ProcessSpec, domain: &Domain) -> Result<Child> {
-    use std::os::unix::process::CommandExt;
-    let exe = std::env::current_exe().context("locate the forkmesh executable")?;
-    let mut cmd = Command::new(exe);
-    cmd.args(spec.argv())
-        .env(PARENT_ENV, std::process::id().to_string())
-        .env(PREFIX_ENV, &domain.prefix)
-        // systemd's notify socket is the supervisor's alone.
-        .env_remove(notify::SOCKET_ENV)
-        .env_remove(notify::WATCHDOG_USEC_ENV)
-        .env_remove(notify::WATCHDOG_PID_ENV);
-    if spec.lock_memory {
-        cmd.env(shared::rt::LOCK_MEMORY_ENV, "1");
-    }
-    if let Some(prio) = spec.realtime_priority {
-        // SAFETY: between fork and exec only sched_setscheduler runs, which is
-        // async-signal-safe; a refusal is seen (and logged) by the caller.
-        unsafe {
-            cmd.pre_exec(move || {
-                let _ = shared::rt::set_fifo(prio, false);
-                Ok(())
-            });
-        }
-    }
-    cmd.spawn().with_context(|| format!("spawn {}", spec.name))
-}
-
-/// Log once per process when its real-time scheduling was refused.
-fn check_realtime(spec: &ProcessSpec, pid: u32, warned: &mut bool) {
-    let Some(prio) = spec.realtime_priority else {
-        return;
-    };
-    let got = i32::try_from(pid).ok().and_then(shared::rt::policy_of);
-    if got != Some((libc::SCHED_FIFO, i32::from(prio))) && !*warned {
-        *warned = true;
-        tracing::warn!(
-            "{}: SCHED_FIFO {prio} not permitted (needs root or CAP_SYS_NICE; systemd: \
-             CPUSchedulingPolicy=fifo and LimitRTPRIO={prio}); it runs {}",
-            spec.name,
-            got.map_or("unscheduled".into(), shared::rt::describe)
-        );
-    }
-}
-
-fn signal(child: &Child, sig: i32) {
-    // SAFETY: kill on the pid of a child we have not reaped yet.
-    unsafe {
-        libc::kill(child.id() as i32, sig);
-    }
 }
 
 impl Supervisor {
@@ -461,28 +328,11 @@ impl Supervisor {
 
     /// SIGTERM, then SIGKILL once `timeout` has passed; reaped either way.
     fn stop_child(&mut self, i: usize, timeout: Duration) {
-        let Some(mut child) = self.children[i].child.take() else {
+        let Some(child) = self.children[i].child.take() else {
             return;
         };
         self.children[i].pidfd = None;
-        signal(&child, libc::SIGTERM);
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Ok(Some(_)) = child.try_wait() {
-                break;
-            }
-            if Instant::now() >= deadline {
-                tracing::warn!(
-                    "{} did not stop within {} ms: SIGKILL",
-                    self.core.children()[i].spec.name,
-                    timeout.as_millis()
-                );
-                let _ = child.kill();
-                let _ = child.wait();
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        child::stop(child, timeout, &self.core.children()[i].spec.name);
     }
 
     fn status(&mut self) -> SupervisorStatus {

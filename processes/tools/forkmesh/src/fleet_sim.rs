@@ -74,10 +74,24 @@ pub fn world(args: &WorldArgs) -> Result<()> {
     let map = Map::load(&args.map)?;
     let starts = starts(&map, &args.map, args.vehicles.len())?;
     let mut trucks = Vec::new();
-    // No process lock in the vehicles' domains: their supervisors refuse to
-    // start beside any (`Launch::claim`); the prefix is the run's own.
+    // The world is each truck's simulator: it holds the simulator's lock in
+    // every truck's domain, so a second world (or `forkmesh run sim`) with
+    // the same prefix is refused before it replaces a device link; the
+    // trucks' supervisors (`up --fleet`, no simulator of their own) start
+    // beside it (`Launch::claim`).
+    let mut _locks = Vec::new();
     for (i, (serial, start)) in args.vehicles.iter().zip(starts).enumerate() {
         let domain = vehicle_domain(&args.prefix, serial)?;
+        _locks.push(
+            shared::lock::acquire(&domain, shared::lock::SIM).map_err(|e| match e {
+                shared::lock::LockError::Held { pid, .. } => anyhow::anyhow!(
+                    "truck {serial}'s simulator already runs in domain {} as pid {pid}; \
+                     not starting a second world",
+                    domain.prefix
+                ),
+                e => e.into(),
+            })?,
+        );
         let dir = args.devices.join(serial);
         let mut c = cfg.clone();
         c.sim.devices_dir = dir.clone();

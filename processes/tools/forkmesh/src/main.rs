@@ -126,7 +126,7 @@ pub enum Process {
 impl Process {
     pub fn name(self) -> &'static str {
         match self {
-            Process::Sim => "sim",
+            Process::Sim => lock::SIM,
             Process::Nav200 => "nav200",
             Process::Lrf => "lrf",
             Process::PlcBridge => "plc-bridge",

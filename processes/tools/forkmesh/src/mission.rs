@@ -46,7 +46,7 @@ pub fn run(args: UpArgs) -> Result<()> {
     let (cfg, domain) = crate::load()?;
     // Before any port is opened: a mission never starts in the domain of a
     // running mesh (its task would go to that mesh).
-    let launch = supervisor::Launch::claim(&domain)?;
+    let launch = supervisor::Launch::claim(&domain, args.sim)?;
     let map_file = map_file.unwrap_or_else(|| cfg.site.map.clone());
     let map = Map::load(&map_file)?;
     check_tasks(&mission, &mission_file, &map, &map_file)?;

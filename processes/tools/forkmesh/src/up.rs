@@ -108,7 +108,7 @@ pub fn up(args: UpArgs) -> Result<()> {
     }
     let (_cfg, domain) = crate::load()?;
     // First: a second `up` in the domain of a running mesh touches nothing.
-    let launch = supervisor::Launch::claim(&domain)?;
+    let launch = supervisor::Launch::claim(&domain, args.sim)?;
     supervisor::up(
         supervisor::Options {
             sim: args.sim,
