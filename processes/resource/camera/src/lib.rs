@@ -8,7 +8,9 @@
 // Pixel and cell grids read clearer with their indices.
 #![allow(clippy::needless_range_loop)]
 
+pub mod collect;
 pub mod config;
+pub mod core;
 pub mod detect;
 pub mod edges;
 pub mod estimate;
@@ -20,6 +22,7 @@ pub mod source;
 pub mod tag36h11;
 pub mod wanted;
 
+pub use crate::core::{CameraCore, Histories};
 pub use config::{CameraConfig, CameraMount};
 pub use estimate::{Estimate, Measured, Measurer, Rejection, Tracker};
 pub use geometry::{CameraModel, PalletPose};

@@ -2,6 +2,7 @@
 //! shared memory) or a V4L2 webcam (feature `v4l2`). The process cannot tell
 //! the difference: both hand it a grey 640 x 480 view with its capture stamp.
 
+use crate::config::{CameraConfig, Source};
 use anyhow::Result;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
@@ -19,6 +20,19 @@ pub struct FrameView<'a> {
     pub height: usize,
     /// Row-major, `width * height` bytes.
     pub pixels: &'a [u8],
+}
+
+/// The source that vehicle.toml's `camera.source` names.
+pub fn open(cam: &CameraConfig, mesh: &Mesh) -> Result<Box<dyn FrameSource>> {
+    Ok(match cam.source {
+        Source::Sim => Box::new(SimFrames::open(mesh)?),
+        #[cfg(feature = "v4l2")]
+        Source::V4l2 => Box::new(V4l2Frames::open(&cam.device, cam.width_px, cam.height_px)?),
+        #[cfg(not(feature = "v4l2"))]
+        Source::V4l2 => {
+            anyhow::bail!("camera.source = \"v4l2\" needs a build with the `v4l2` feature")
+        }
+    })
 }
 
 pub trait FrameSource {
