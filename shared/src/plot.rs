@@ -565,7 +565,7 @@ impl Plot {
         for side in [-0.3 * hw, 0.3 * hw] {
             self.segment(
                 world(g.front_m, side),
-                world(g.fork_length_m.max(g.front_m + 0.1), side),
+                world(g.front_m + g.fork_length_m, side),
                 r##"stroke="#555" stroke-opacity="0.6" stroke-width="3""##,
             );
         }

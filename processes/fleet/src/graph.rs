@@ -60,7 +60,8 @@ pub struct Footprint {
 impl Footprint {
     pub fn of(g: &shared::config::Geometry, approach_m: f64) -> Self {
         let half = g.width_m / 2.0;
-        let ahead = g.front_m.max(g.fork_length_m);
+        // The tines run fork_length_m from the carriage at the front.
+        let ahead = g.front_m + g.fork_length_m;
         Self {
             radius_m: ahead.max(g.rear_m).hypot(half),
             front_m: g.front_m,

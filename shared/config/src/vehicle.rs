@@ -51,7 +51,8 @@ pub struct Geometry {
     pub front_m: f64,
     pub rear_m: f64,
     pub width_m: f64,
-    /// Fork tines ahead of O_b.
+    /// The tines' length, from the carriage at `front_m`: their tips are
+    /// `front_m + fork_length_m` ahead of O_b.
     pub fork_length_m: f64,
     pub lrf_mount: Mount,
     pub nav200_mount: Mount,
