@@ -25,6 +25,7 @@ pub mod notify;
 pub mod policy;
 mod probe;
 mod reap;
+pub mod status;
 
 pub use child::{PARENT_ENV, die_with_parent};
 use child::{check_realtime, signal, spawn};
@@ -232,12 +233,7 @@ impl Supervisor {
 
     /// One line for `systemctl status`.
     fn summary(&self) -> String {
-        if let Some(reason) = self.core.safe_stop() {
-            return format!("SAFE STOP: {reason}");
-        }
-        let ready = self.core.children().iter().filter(|c| c.ready).count();
-        let restarts: u32 = self.core.children().iter().map(|c| c.restarts).sum();
-        format!("{ready}/{} ready, {restarts} restarts", self.children.len())
+        status::summary(&self.core)
     }
 
     /// One tick for child `i`: its beat, its exit, then the core's
@@ -337,38 +333,12 @@ impl Supervisor {
 
     fn status(&mut self) -> SupervisorStatus {
         self.seq += 1;
-        let mut s = SupervisorStatus {
-            stamp_ns: now_ns(),
-            seq: self.seq,
-            supervisor_pid: std::process::id(),
-            count: self.children.len() as u32,
-            safe_stop: self.core.safe_stop().is_some(),
-            total_restarts: self.core.children().iter().map(|c| c.restarts).sum(),
-            ..Default::default()
-        };
-        s.set_reason(self.core.safe_stop().unwrap_or(""));
-        let children = self.core.children().iter().zip(&self.children);
-        for (row, (c, m)) in s.processes.iter_mut().zip(children) {
-            row.set_name(&c.spec.name);
-            row.pid = m.child.as_ref().map_or(0, |ch| ch.id());
-            row.state = c.state as u8;
-            row.ready = c.ready;
-            row.restarts = c.restarts;
-            row.started_ns = if m.child.is_some() { c.started_ns } else { 0 };
-            match c.last_exit {
-                Some(Exit::Code(code)) => row.last_exit_code = code,
-                Some(Exit::Signal(sig)) => {
-                    row.last_exit_code = -1;
-                    row.last_signal = sig;
-                }
-                None => {}
-            }
-            row.heartbeat_age_ms = c.last_beat.map_or(u32::MAX, |b| {
-                b.elapsed().as_millis().min(u32::MAX as u128 - 1) as u32
-            });
-            row.last_downtime_ms = c.last_downtime.map_or(0, |d| d.as_millis() as u32);
-        }
-        s
+        let pids: Vec<Option<u32>> = self
+            .children
+            .iter()
+            .map(|m| m.child.as_ref().map(Child::id))
+            .collect();
+        status::status(&self.core, &pids, self.seq, now_ns(), Instant::now())
     }
 }
 

@@ -442,18 +442,18 @@ fn kill(i: usize, c: &mut Child, cause: String, out: &mut Vec<Action>) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use shared::config::RestartType;
 
-    fn cfg() -> SupervisorConfig {
+    pub(crate) fn cfg() -> SupervisorConfig {
         SupervisorConfig {
             intensity: 100,
             ..crate::policy::tests::cfg()
         }
     }
 
-    fn spec(name: &str, restart: RestartType, depends_on: &[&str]) -> ProcessSpec {
+    pub(crate) fn spec(name: &str, restart: RestartType, depends_on: &[&str]) -> ProcessSpec {
         ProcessSpec {
             name: name.into(),
             args: vec![],
