@@ -104,7 +104,8 @@ impl Follower {
 
     /// An order (new or an update): checked whole by the link's core, and
     /// a new one also for what the vehicle's layers can do. The request to
-    /// publish on deliberative/task when it starts a pallet move.
+    /// publish on deliberative/task when it starts a pallet move; `seq` is
+    /// the time now in ns (a new seq is a new request), also its stamp.
     pub fn on_order(&mut self, order: &v::Order, seq: u64) -> (Verdict, Option<TaskRequest>) {
         let new = order.order_id != self.link.order_id();
         let mv = if new {
@@ -151,7 +152,7 @@ impl Follower {
                     done_before: 0,
                     answered: false,
                 };
-                let r = w.request();
+                let r = w.request(seq);
                 self.work = Some(w);
                 Some(r)
             }
@@ -162,12 +163,12 @@ impl Follower {
 
     /// The request to publish again while the deliberative layer has not
     /// answered it (iceoryx2 hands a late subscriber the latest sample only
-    /// on the next send).
-    pub fn pending_request(&self) -> Option<TaskRequest> {
+    /// on the next send), stamped `now_ns`.
+    pub fn pending_request(&self, now_ns: u64) -> Option<TaskRequest> {
         self.work
             .as_ref()
             .filter(|w| !w.answered && w.order_id == self.link.order_id())
-            .map(Work::request)
+            .map(|w| w.request(now_ns))
     }
 
     /// Follow the vehicle's layers; true when something the state reports
@@ -343,9 +344,9 @@ impl Follower {
 }
 
 impl Work {
-    fn request(&self) -> TaskRequest {
+    fn request(&self, stamp_ns: u64) -> TaskRequest {
         TaskRequest {
-            stamp_ns: shared::clock::now_ns(),
+            stamp_ns,
             seq: self.request_seq,
             cancel: false,
             pallet: msg::name(&self.pallet),
@@ -391,7 +392,7 @@ pub fn pallet_move(order: &v::Order) -> Result<(String, String, String), String>
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use fleet::graph::Graph;
     use fleet::traffic::{Manager, Outgoing, Task, TaskStatus};
@@ -400,13 +401,13 @@ mod tests {
     use std::path::Path;
     use std::sync::Arc;
 
-    fn graph() -> Arc<Graph> {
+    pub(crate) fn graph() -> Arc<Graph> {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let map = Map::load(&root.join("config/maps/warehouse.toml")).unwrap();
         Arc::new(Graph::from_map_with_stations(&map).unwrap())
     }
 
-    fn follower(g: &Arc<Graph>) -> Follower {
+    pub(crate) fn follower(g: &Arc<Graph>) -> Follower {
         Follower::new(Link::new("t1", Arc::clone(g), g.node("v1").unwrap()), 1.0)
     }
 
@@ -421,7 +422,7 @@ mod tests {
 
     /// The deliberative layer's plan for the task: the paper's series of
     /// steps (travel, engage, lift, retreat, travel, lift, place, lower, retreat).
-    fn plan(seq: u64, status: PlanStatus, done: u32) -> Plan {
+    pub(crate) fn plan(seq: u64, status: PlanStatus, done: u32) -> Plan {
         use StepKind::*;
         let kinds = [
             Travel, Engage, Lift, Retreat, Travel, Lift, Place, Lower, Retreat,
@@ -488,13 +489,13 @@ mod tests {
         let sent: Vec<&str> = first.nodes.iter().map(|n| n.node_id.as_str()).collect();
         assert_eq!(route, sent);
         assert!(route.len() >= 3 && route.contains(&"pickup"), "{route:?}");
-        assert!(f.pending_request().is_some(), "sent again until answered");
+        assert!(f.pending_request(43).is_some(), "sent again until answered");
         let mut m = Mesh {
             plan: Some(plan(42, PlanStatus::Active, 0)),
             ..Default::default()
         };
         f.follow(&m);
-        assert!(f.pending_request().is_none(), "answered");
+        assert!(f.pending_request(44).is_none(), "answered");
         assert_eq!(f.work.as_ref().unwrap().task_id, Some(1));
         // Drive past the via points: each is reached, the manager grows the base.
         let mut tick = 1;
@@ -552,7 +553,7 @@ mod tests {
         );
     }
 
-    fn order(nodes: &[&str], actions: &[(usize, &str)]) -> v::Order {
+    pub(crate) fn order(nodes: &[&str], actions: &[(usize, &str)]) -> v::Order {
         let g = graph();
         let node = |i: usize, name: &str| v::Node {
             node_id: name.into(),

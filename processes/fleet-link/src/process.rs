@@ -271,7 +271,7 @@ pub fn run(cfg: &VehicleConfig, domain: &Domain) -> Result<()> {
                 ..Default::default()
             })?;
         }
-        if let Some(r) = follower.pending_request()
+        if let Some(r) = follower.pending_request(shared::clock::now_ns())
             && last_request.is_none_or(|t| t.elapsed() >= REQUEST_AGAIN)
         {
             requests.publish(r)?;
