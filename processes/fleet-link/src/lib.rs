@@ -6,6 +6,7 @@
 
 pub mod bench;
 pub mod config;
+pub mod core;
 pub mod follow;
 pub mod keys;
 pub mod manager;

@@ -6,6 +6,7 @@
 
 use anyhow::{Result, anyhow};
 use zenoh::Wait;
+use zenoh::{handlers::FifoChannelHandler, pubsub::Subscriber, sample::Sample};
 
 /// A session listening on `listen` (the manager's endpoint; empty: Zenoh's
 /// default, a free port) and connecting to `connect` (the vehicles').
@@ -40,6 +41,15 @@ pub fn json<T: serde::Serialize>(value: &T) -> Result<Vec<u8>> {
     Ok(serde_json::to_vec(value)?)
 }
 
+/// A subscriber's payloads received since the last look, oldest first.
+pub fn drain(s: &Subscriber<FifoChannelHandler<Sample>>) -> Result<Vec<Vec<u8>>> {
+    let mut all = Vec::new();
+    while let Some(sample) = s.try_recv().map_err(|e| anyhow!("zenoh: {e}"))? {
+        all.push(sample.payload().to_bytes().into_owned());
+    }
+    Ok(all)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -49,6 +59,26 @@ mod tests {
     #[test]
     fn a_session_opens_with_these_settings() {
         let s = open(&["tcp/127.0.0.1:0".into()], &["tcp/127.0.0.1:9".into()]).unwrap();
+        s.close().wait().unwrap();
+    }
+
+    #[test]
+    fn drain_hands_over_every_payload_oldest_first() {
+        let s = open(&["tcp/127.0.0.1:0".into()], &[]).unwrap();
+        let key = "forkmesh/test/drain";
+        let sub = s.declare_subscriber(key).wait().unwrap();
+        assert!(drain(&sub).unwrap().is_empty());
+        s.put(key, "one").wait().unwrap();
+        s.put(key, "two").wait().unwrap();
+        let mut got = Vec::new();
+        for _ in 0..100 {
+            got.extend(drain(&sub).unwrap());
+            if got.len() >= 2 {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        assert_eq!(got, [b"one".to_vec(), b"two".to_vec()]);
         s.close().wait().unwrap();
     }
 }
