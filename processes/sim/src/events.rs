@@ -207,7 +207,6 @@ mod tests {
         front_m: 0.35,
         rear_m: 1.55,
         half_width_m: 0.5,
-        fork_m: 0.0,
     };
 
     fn spec(kind: EventKind) -> EventSpec {

@@ -440,7 +440,6 @@ pub fn outline_of(g: &shared::config::Geometry) -> Outline {
         front_m: g.front_m,
         rear_m: g.rear_m,
         half_width_m: g.width_m / 2.0,
-        fork_m: g.fork_length_m,
     }
 }
 

@@ -223,12 +223,9 @@ fn a_truck_driven_into_another_stops_there_with_one_truck_collision() {
         b.step(t, DT, false);
     }
     let (ta, tb) = (a.truth(1), b.truth(1));
-    // Stopped where its tine tips met truck 1's side (x = 5.0): the fork
-    // runs fork_length_m ahead of the front, itself front_m ahead of O_b.
-    // (Before the tines were in the contact, the front went to x = 5.0.)
-    let g = &a.cfg.geometry;
-    let tips = ta.x_m + g.front_m + g.fork_length_m;
-    assert!(tips <= 5.0 + 1e-6 && tips > 4.95, "tine tips at {tips}");
+    // Stopped at truck 1's side (x = 5.0): its front 0.4 m ahead of O_b.
+    let front = ta.x_m + a.cfg.geometry.front_m;
+    assert!(front <= 5.0 + 1e-6 && front > 4.95, "front at {front}");
     assert_eq!(ta.collisions, 1, "{ta:?}");
     assert_eq!(a.lock().truck_collisions, 1);
     // Counted once, by the truck that moved into the other: truck 0 is put

@@ -11,12 +11,6 @@
 //! A view holds the other trucks' outlines as four segments each, so the
 //! laser, the NAV200's line of sight and the body contact see them like
 //! walls that move; a contact with one is also flagged as a truck contact.
-//! The fork's tines count in the contact between trucks: another truck's
-//! tines entering this one's outline, and this one's tines entering another
-//! truck's outline or crossing its tines, are truck contacts at the front
-//! (a fork runs 1.15 m ahead of the body: two trucks could otherwise meet
-//! fork first and see nothing). The tines are not in the ray-casting: the
-//! laser's plane is above a lowered fork, as it is above a floor pallet.
 
 use shared::geometry::{Pose2, point_segment, ray_disk, ray_segment, segments_intersect};
 use shared::map::Map;
@@ -72,18 +66,6 @@ impl Bodies {
             .copied()
     }
 
-    /// The tines of every truck but `except`'s.
-    pub fn tines_but(&self, except: usize) -> Vec<[f64; 4]> {
-        let poses = self.poses.read().unwrap_or_else(|p| p.into_inner());
-        self.outlines
-            .iter()
-            .zip(poses.iter())
-            .enumerate()
-            .filter(|(i, _)| *i != except)
-            .flat_map(|(_, (o, p))| o.tines(p))
-            .collect()
-    }
-
     /// The edges of every truck's outline but `except`'s.
     pub fn edges_but(&self, except: usize) -> Vec<[f64; 4]> {
         let poses = self.poses.read().unwrap_or_else(|p| p.into_inner());
@@ -110,8 +92,6 @@ pub struct Outline {
     pub front_m: f64,
     pub rear_m: f64,
     pub half_width_m: f64,
-    /// The tines' length ahead of the front (0: no fork).
-    pub fork_m: f64,
 }
 
 impl Outline {
@@ -131,21 +111,6 @@ impl Outline {
             let (a, b) = (c[i], c[(i + 1) % 4]);
             [a.0, a.1, b.0, b.1]
         })
-    }
-
-    /// The two tines in the world, root to tip (none without a fork).
-    pub fn tines(&self, pose: &Pose2) -> Vec<[f64; 4]> {
-        if self.fork_m <= 0.0 {
-            return Vec::new();
-        }
-        [-crate::pallet::TINE_SPREAD_M, crate::pallet::TINE_SPREAD_M]
-            .into_iter()
-            .map(|y| {
-                let (ax, ay) = pose.to_world(self.front_m, y);
-                let (bx, by) = pose.to_world(self.front_m + self.fork_m, y);
-                [ax, ay, bx, by]
-            })
-            .collect()
     }
 
     fn contains(&self, pose: &Pose2, x: f64, y: f64) -> bool {
@@ -261,16 +226,15 @@ impl World {
         });
         let added = live.disks.iter().map(|(_, d)| *d);
         let disks = fixed.chain(moving).chain(added).collect();
-        let (trucks, truck_tines) = match &self.bodies {
-            Some((b, me)) => (b.edges_but(*me), b.tines_but(*me)),
-            None => (Vec::new(), Vec::new()),
+        let trucks = match &self.bodies {
+            Some((b, me)) => b.edges_but(*me),
+            None => Vec::new(),
         };
         View {
             segments: &self.segments,
             live,
             disks,
             trucks,
-            truck_tines,
         }
     }
 
@@ -297,8 +261,6 @@ pub struct View<'a> {
     disks: Vec<(f64, f64, f64)>,
     /// The other trucks' outlines, four edges each.
     trucks: Vec<[f64; 4]>,
-    /// The other trucks' tines, two each (contact only, not ray-cast).
-    truck_tines: Vec<[f64; 4]>,
 }
 
 impl View<'_> {
@@ -381,27 +343,6 @@ impl View<'_> {
                 }
             }
         }
-        // Tines: another truck's in this outline, this one's in another
-        // truck's outline or across its tines.
-        for t in &self.truck_tines {
-            let crossing = edges.iter().find_map(|e| intersection(t, e));
-            let inside = [(t[0], t[1]), (t[2], t[3])]
-                .into_iter()
-                .find(|&(x, y)| outline.contains(pose, x, y));
-            if let Some((x, y)) = crossing.or(inside) {
-                mark(x, y);
-                truck = true;
-            }
-        }
-        let own = outline.tines(pose);
-        let others = self.trucks.iter().chain(&self.truck_tines);
-        if let Some((x, y)) = others
-            .flat_map(|o| own.iter().filter_map(move |t| intersection(t, o)))
-            .next()
-        {
-            mark(x, y);
-            truck = true;
-        }
         for &(cx, cy, r) in &self.disks {
             let d = edges
                 .iter()
@@ -456,7 +397,6 @@ obstacles = [{ x_m = 6.0, y_m = 2.0, r_m = 0.5 }]
         front_m: 0.4,
         rear_m: 1.5,
         half_width_m: 0.5,
-        fork_m: 0.0,
     };
 
     #[test]
@@ -568,47 +508,5 @@ walls = [{ name = "box", points = [[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [0.0, 4
         let (w0, _, _) = two_trucks(Pose2::new(2.5, 2.9, 0.3));
         let side = w0.contact(&BODY, &Pose2::new(2.0, 2.0, 0.0), 0.0);
         assert!(side.truck && (side.front || side.rear), "{side:?}");
-    }
-
-    /// Before: only the outlines met, so a fork 1 m ahead of a truck went
-    /// through another truck unseen.
-    #[test]
-    fn a_fork_in_another_truck_is_a_truck_contact_for_both() {
-        const FORKED: Outline = Outline {
-            fork_m: 1.0,
-            ..BODY
-        };
-        let map: Map = Source::from_text(
-            Path::new("t"),
-            r#"
-name = "t"
-start = { name = "s", x_m = 2.0, y_m = 2.0, theta_rad = 0.0 }
-walls = [{ name = "box", points = [[0.0, 0.0], [10.0, 0.0], [10.0, 4.0], [0.0, 4.0]] }]
-"#,
-        )
-        .parse(&[])
-        .unwrap();
-        // Truck 1 stands across truck 0's way, its side 0.8 m ahead of
-        // truck 0's front: the outlines are apart, truck 0's tines (1 m)
-        // are 0.2 m into truck 1.
-        let at0 = Pose2::new(2.0, 2.0, 0.0);
-        let at1 = Pose2::new(3.7, 2.0, std::f64::consts::FRAC_PI_2);
-        let bodies = Arc::new(Bodies::new(vec![(FORKED, at0), (FORKED, at1)]));
-        let w0 = World::shared(map.clone(), bodies.clone(), 0);
-        let w1 = World::shared(map, bodies.clone(), 1);
-        let c0 = w0.contact(&FORKED, &at0, 0.0);
-        assert!(c0.front && c0.truck, "truck 0's fork is in truck 1: {c0:?}");
-        let c1 = w1.contact(&FORKED, &at1, 0.0);
-        assert!(c1.truck, "truck 0's tines in truck 1's outline: {c1:?}");
-        // The outlines alone do not touch: without forks, no contact.
-        let b = Arc::new(Bodies::new(vec![(BODY, at0), (BODY, at1)]));
-        let bare = World::shared(w0.map.clone(), b, 0).contact(&BODY, &at0, 0.0);
-        assert!(!bare.front && !bare.truck, "{bare:?}");
-        // Moved 0.3 m back, the tips stop 0.1 m short: no contact.
-        let back = Pose2::new(1.7, 2.0, 0.0);
-        bodies.set(0, back);
-        let c0 = w0.contact(&FORKED, &back, 0.0);
-        assert!(!c0.truck && !c0.front, "{c0:?}");
-        assert!(!w1.contact(&FORKED, &at1, 0.0).truck);
     }
 }
