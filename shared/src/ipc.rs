@@ -924,9 +924,13 @@ pub const DOMAIN_DIRS: [&str; 4] = [
     "/tmp/iceoryx2/nodes",
 ];
 
+/// Where iceoryx2 keeps a node's details: a folder per node id (no prefix
+/// in its name), the file inside named with the domain's prefix.
+const NODE_DIRS: &str = "/tmp/iceoryx2/nodes";
+
 /// Remove what a domain left in the file system (tests, a killed mesh).
 pub fn remove_domain_files(prefix: &str) -> usize {
-    let mut removed = 0;
+    let mut removed = remove_node_details(Path::new(NODE_DIRS), prefix);
     for dir in DOMAIN_DIRS {
         let Ok(entries) = std::fs::read_dir(dir) else {
             continue;
@@ -947,10 +951,56 @@ pub fn remove_domain_files(prefix: &str) -> usize {
     removed
 }
 
+/// The domain's files in the node folders under `nodes` (a SIGKILLed
+/// node whose dead-node cleanup did not run leaves one), and each of those
+/// folders that is empty then.
+fn remove_node_details(nodes: &Path, prefix: &str) -> usize {
+    let mut removed = 0;
+    let Ok(folders) = std::fs::read_dir(nodes) else {
+        return 0;
+    };
+    for folder in folders.flatten().map(|e| e.path()).filter(|p| p.is_dir()) {
+        let Ok(files) = std::fs::read_dir(&folder) else {
+            continue;
+        };
+        let mut ours = false;
+        for f in files.flatten() {
+            if f.file_name().to_string_lossy().starts_with(prefix) {
+                ours = true;
+                removed += std::fs::remove_file(f.path()).is_ok() as usize;
+            }
+        }
+        // Only a folder that held this domain's file, and only once empty:
+        // another domain's node may be creating its own folder just now.
+        if ours {
+            let _ = std::fs::remove_dir(&folder);
+        }
+    }
+    removed
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::msg::{FRAME_HEIGHT, FRAME_WIDTH, Frame};
+
+    /// Before: a killed truck's node details stayed in their node folders
+    /// after `fleet sim` cleaned its domain (the folders carry no prefix).
+    #[test]
+    fn a_domains_node_details_go_and_another_domains_stay() {
+        let root = std::env::temp_dir().join(format!("fm_nodes{}", std::process::id()));
+        let (mine, other, empty) = (root.join("111"), root.join("222"), root.join("333"));
+        for d in [&mine, &other, &empty] {
+            std::fs::create_dir_all(d).unwrap();
+        }
+        std::fs::write(mine.join("fm_a_node.details"), b"x").unwrap();
+        std::fs::write(other.join("fm_b_node.details"), b"x").unwrap();
+        assert_eq!(remove_node_details(&root, "fm_a_"), 1);
+        assert!(!mine.exists(), "the emptied folder stays");
+        assert!(other.join("fm_b_node.details").exists());
+        assert!(empty.exists(), "a folder not of this domain went");
+        std::fs::remove_dir_all(&root).unwrap();
+    }
     use crate::topics;
 
     /// A wait for what is left of a late cycle (zero, or under the
