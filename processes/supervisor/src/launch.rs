@@ -41,14 +41,14 @@ impl Launch {
             ),
             Err(e) => return Err(e.into()),
         };
+        let ours: &[&str] = if sim {
+            &[lock::UP]
+        } else {
+            &[lock::UP, lock::SIM]
+        };
         let start = Instant::now();
         let mut said = false;
         loop {
-            let ours: &[&str] = if sim {
-                &[lock::UP]
-            } else {
-                &[lock::UP, lock::SIM]
-            };
             let others = lock::held(domain, ours)?;
             if others.is_empty() {
                 return Ok(Self { _up: up });
